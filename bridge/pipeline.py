@@ -1,0 +1,302 @@
+"""Wires the stages together: source -> frames -> units -> calibration -> estimator -> endpoint.
+
+This is the only module that knows every stage. Each stage gets only the record types of
+``bridge.records``; the pipeline moves them along, watches the link's health, and carries the
+endpoint's requests (estimator reset) back to the estimator.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet, Calibrator
+from bridge.fusion.interface import DEFAULT_ESTIMATOR, Estimator, create_estimator
+from bridge.mavlink.endpoint import (
+    DEFAULT_ENDPOINT_SETTINGS,
+    EndpointSettings,
+    MavlinkEndpoint,
+    ResetEstimator,
+)
+from bridge.protocol.binary import encode_command
+from bridge.protocol.decoder import FrameDecoder
+from bridge.records import (
+    DeviceInfo,
+    DeviceText,
+    Estimate,
+    HostCommand,
+    HostCommandType,
+    LinkHealth,
+    RawSample,
+)
+from bridge.sources.base import ByteSource
+from bridge.timebase import DEFAULT_TIMEBASE_SETTINGS, Timebase, TimebaseSettings
+from bridge.units import DEFAULT_UNITS_SETTINGS, UnitConverter, UnitsSettings
+
+log = logging.getLogger(__name__)
+
+MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_INFO = 6
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    fmt: str = "auto"
+    """Wire format: "auto" (detect), "binary" or "text"."""
+    estimator: str = DEFAULT_ESTIMATOR
+    estimator_settings: tuple[tuple[str, object], ...] = ()
+    """Overrides of the estimator's settings fields, as (name, value) pairs."""
+    units: UnitsSettings = DEFAULT_UNITS_SETTINGS
+    timebase: TimebaseSettings = DEFAULT_TIMEBASE_SETTINGS
+    endpoint: EndpointSettings = DEFAULT_ENDPOINT_SETTINGS
+    calibration: CalibrationSet = IDENTITY_CALIBRATION
+    link_timeout_s: float = 0.5
+    """No sample for this long: the sensors are reported unhealthy."""
+    mag_timeout_s: float = 0.5
+    """No fresh magnetometer reading for this long: the compass is reported unhealthy."""
+    info_retry_s: float = 0.5
+    """How often INFO is requested again while the device has not sent it."""
+    info_wait_s: float = 2.0
+    """Binary samples before INFO are held back this long; then the text-format ranges are
+    assumed (with a warning) so that a firmware which never answers still gives data."""
+    health_interval_s: float = 1.0
+    """How often link health (and the drop rate over the interval) is handed to the endpoint."""
+    read_timeout_s: float = 0.01
+
+
+DEFAULT_PIPELINE_SETTINGS = PipelineSettings()
+
+
+@dataclass
+class PipelineStats:
+    samples: int = 0
+    samples_before_info: int = 0
+    mag_samples: int = 0
+    disconnects: int = 0
+    resets: int = 0
+    device_texts: int = 0
+    started_s: float = 0.0
+    last_sample_s: float = -math.inf
+
+
+class Pipeline:
+    """Runs the bridge on one byte source until stopped or the duration is over."""
+
+    def __init__(
+        self,
+        source: ByteSource,
+        settings: PipelineSettings = DEFAULT_PIPELINE_SETTINGS,
+        clock: Callable[[], float] | None = None,
+        endpoint: MavlinkEndpoint | None = None,
+    ) -> None:
+        from bridge.clock import BridgeClock
+
+        self.settings = settings
+        self.clock = clock if clock is not None else BridgeClock()
+        self.source = source
+        self.decoder = FrameDecoder(settings.fmt)
+        self.timebase = Timebase(settings.timebase)
+        self.units = UnitConverter(settings.units)
+        self.calibrator = Calibrator(settings.calibration)
+        self.estimator: Estimator = create_estimator(
+            settings.estimator, rate_hz=200.0, **dict(settings.estimator_settings)
+        )
+        self.endpoint = endpoint or MavlinkEndpoint(settings.endpoint, clock=self.clock)
+        self.stats = PipelineStats()
+        self.info: DeviceInfo | None = None
+        self.last_estimate: Estimate | None = None
+        self._host_seq = 0
+        self._last_info_request = -math.inf
+        self._first_sample_wait = math.nan
+        self._last_mag_s = -math.inf
+        self._last_health_s = -math.inf
+        self._lost_mark = 0
+        self._lost_window_mark = 0
+        self._received_mark = 0
+        self._warned_no_info = False
+        self._was_healthy = False
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Open the endpoint and the source; errors propagate with their clear messages."""
+        self.endpoint.open()
+        self.source.open()
+        self.stats.started_s = self.clock()
+        self._request_info(force=True)
+
+    def close(self) -> None:
+        self.source.close()
+        self.endpoint.close()
+
+    def run(self, duration_s: float | None = None, stop: threading.Event | None = None) -> None:
+        """Open, loop until ``duration_s`` has passed or ``stop`` is set, then close."""
+        self.open()
+        try:
+            end = math.inf if duration_s is None else self.stats.started_s + duration_s
+            while self.clock() < end and not (stop is not None and stop.is_set()):
+                self.step()
+                if getattr(self.source, "finished", False):
+                    break  # a capture that has been replayed to its end
+        finally:
+            self.close()
+
+    def step(self) -> None:
+        """One turn of the loop: read what the device sent, process it, service MAVLink."""
+        data = self.source.read(self.settings.read_timeout_s)
+        now = self.clock()
+        if data:
+            self.process(data, now)
+        for event in self.source.drain_events():
+            self._on_source_event(event.kind, event.message)
+        for request in self.endpoint.poll():
+            if isinstance(request, ResetEstimator):
+                self.reset_estimator()
+        if self.info is None and self.source.connected:
+            self._request_info()
+        if now - self._last_health_s >= self.settings.health_interval_s:
+            self._report_health(now)
+        self.endpoint.tick()
+
+    # -- data path -------------------------------------------------------------------------
+
+    def process(self, data: bytes, arrival_s: float) -> None:
+        """Decode ``data`` and push every frame through the stages."""
+        for frame in self.decoder.feed(data, arrival_s):
+            if isinstance(frame, RawSample):
+                self._on_sample(frame)
+            elif isinstance(frame, DeviceInfo):
+                self._on_info(frame)
+            elif isinstance(frame, DeviceText):
+                self.stats.device_texts += 1
+                log.warning("device: %s", frame.text)
+                self.endpoint.statustext(frame.severity, f"IMU: {frame.text}"[:150])
+
+    def _on_sample(self, raw: RawSample) -> None:
+        if self.info is None and raw.time_us is not None:
+            # Binary data without INFO: the ranges are unknown, so scaling would be a guess.
+            if math.isnan(self._first_sample_wait):
+                self._first_sample_wait = raw.arrival_s
+            if raw.arrival_s - self._first_sample_wait < self.settings.info_wait_s:
+                self.stats.samples_before_info += 1
+                return
+            if not self._warned_no_info:
+                self._warned_no_info = True
+                self._warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
+        lost = self.decoder.stats.samples_lost
+        lost_before, self._lost_mark = lost - self._lost_mark, lost
+        time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s)
+        sample = self.units.convert(raw, time_s, dt_s, lost_before)
+        sample = self.calibrator.apply(sample)
+        if sample.mag_ut is not None:
+            self._last_mag_s = raw.arrival_s
+            self.stats.mag_samples += 1
+        self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
+        estimate = self.estimator.estimate(time_s)
+        self.last_estimate = estimate
+        self.stats.samples += 1
+        self.stats.last_sample_s = raw.arrival_s
+        self.endpoint.publish(sample, estimate)
+
+    def _on_info(self, info: DeviceInfo) -> None:
+        first = self.info is None
+        self.info = info
+        self.units.set_device_info(info)
+        self.timebase.set_nominal_rate(info.rate_hz)
+        self.endpoint.set_sample_rate(info.rate_hz)
+        model = {0x71: "MPU-9250", 0x73: "MPU-9255"}.get(info.who_am_i, f"0x{info.who_am_i:02X}")
+        text = (
+            f"IMU {model} fw {'.'.join(map(str, info.firmware_version))}, {info.rate_hz} Hz, "
+            f"+/-{info.gyro_range_dps} deg/s, +/-{info.accel_range_g} g"
+        )
+        if first:
+            log.info("device: %s", text)
+            self.endpoint.statustext(MAV_SEVERITY_INFO, text)
+        if info.who_am_i not in (0x71, 0x73):
+            self._warn(f"unexpected WHO_AM_I 0x{info.who_am_i:02X} (expected 0x71 or 0x73)")
+        if not info.mag_present:
+            self._warn("magnetometer (AK8963) not answering: heading from the gyro only")
+
+    def reset_estimator(self) -> None:
+        """The report's ``reset``: restart the estimator, zero position and initial heading."""
+        self.estimator.reset()
+        self.stats.resets += 1
+        log.info("estimator reset")
+        self.endpoint.statustext(MAV_SEVERITY_INFO, "Estimator reset")
+
+    # -- link ------------------------------------------------------------------------------
+
+    def _request_info(self, force: bool = False) -> None:
+        now = self.clock()
+        if self.settings.fmt == "text" or self.decoder.stats.format == "text":
+            return
+        if not force and now - self._last_info_request < self.settings.info_retry_s:
+            return
+        self._last_info_request = now
+        self.send_command(HostCommand(HostCommandType.REQUEST_INFO))
+
+    def send_command(self, command: HostCommand) -> None:
+        self._host_seq = (self._host_seq + 1) & 0xFFFF
+        cmd = HostCommand(
+            command.type,
+            rate_hz=command.rate_hz,
+            gyro_fs_code=command.gyro_fs_code,
+            accel_fs_code=command.accel_fs_code,
+            dlpf_cfg=command.dlpf_cfg,
+            text_format=command.text_format,
+            seq=self._host_seq,
+        )
+        self.source.write(encode_command(cmd))
+
+    def _on_source_event(self, kind: str, message: str) -> None:
+        if kind == "disconnected":
+            self.stats.disconnects += 1
+            self._warn(f"IMU link lost: {message}")
+            self._report_health(self.clock())
+        elif kind == "reconnected":
+            log.info("IMU link back: %s", message)
+            self.endpoint.statustext(MAV_SEVERITY_INFO, "IMU link restored")
+            self.decoder.reset()
+            self.timebase.reset()
+            self.info = None
+            self._first_sample_wait = math.nan
+            self._request_info(force=True)
+
+    def health(self, now: float) -> LinkHealth:
+        s = self.settings
+        receiving = self.source.connected and now - self.stats.last_sample_s < s.link_timeout_s
+        mag_present = self.info.mag_present if self.info is not None else True
+        mag_ok = receiving and now - self._last_mag_s < s.mag_timeout_s
+        stats = self.decoder.stats
+        lost = stats.samples_lost - self._lost_window_mark
+        received = self.stats.samples - self._received_mark
+        total = lost + received
+        drop = 0 if total <= 0 else min(10000, round(10000 * lost / total))
+        return LinkHealth(
+            device_connected=receiving,
+            gyro_healthy=receiving,
+            accel_healthy=receiving,
+            mag_present=mag_present,
+            mag_healthy=mag_ok,
+            ahrs_healthy=receiving,
+            errors_comm=stats.frames_corrupt,
+            drop_rate_comm=drop,
+        )
+
+    def _report_health(self, now: float) -> None:
+        health = self.health(now)
+        self.endpoint.set_health(health)
+        self._last_health_s = now
+        self._lost_window_mark = self.decoder.stats.samples_lost
+        self._received_mark = self.stats.samples
+        if self._was_healthy and not health.device_connected and self.source.connected:
+            self._warn("IMU silent: no samples for %.1f s" % self.settings.link_timeout_s)
+        self._was_healthy = health.device_connected
+
+    def _warn(self, text: str) -> None:
+        log.warning("%s", text)
+        self.endpoint.statustext(MAV_SEVERITY_WARNING, text)
+

@@ -1,0 +1,100 @@
+"""Raw counts -> SI units in the body frame.
+
+Steps, in order (the simulator's sensor model is the exact inverse, see ``bridge.sim.sensor``):
+
+1. accel and gyro counts / sensitivity of the configured full-scale range (from INFO, or from the
+   settings for the text format, which carries no INFO) -> m/s^2 and rad/s in MPU-9250 axes;
+2. magnetometer counts * AK8963 ASA factor * 0.15 uT/LSB -> uT in AK8963 axes, then into the
+   accel axes (mag x <-> y, z negated);
+3. temperature counts -> degC;
+4. the board orientation (an ArduPilot rotation name) takes all three from IMU axes into the body
+   frame FRD.
+
+Magnetic declination is not applied here: it is a rotation about the earth's down axis, which a
+body-frame rotation cannot express once the device tilts, so the estimators apply it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge import mpu9250
+from bridge.records import (
+    STANDARD_GRAVITY_MPS2,
+    DeviceInfo,
+    ImuSample,
+    MagStatus,
+    RawSample,
+)
+from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
+
+_MAG_INVALID = MagStatus.OVERFLOW | MagStatus.ERROR
+
+
+@dataclass(frozen=True)
+class UnitsSettings:
+    board_orientation: str = DEFAULT_BOARD_ORIENTATION
+    """ArduPilot rotation from IMU axes to body FRD. The default is the 2015 report's mounting:
+    IMU y axis forward, z axis up."""
+    text_gyro_range_dps: int = 250
+    """Gyro full-scale range the text-format firmware uses (the report's +/-250 deg/s)."""
+    text_accel_range_g: int = 2
+    """Accel full-scale range the text-format firmware uses (the report's +/-2 g)."""
+    text_asa: tuple[int, int, int] = (128, 128, 128)
+    """AK8963 ASA values for the text format, which cannot report them (128 = no adjustment)."""
+
+
+DEFAULT_UNITS_SETTINGS = UnitsSettings()
+
+
+class UnitConverter:
+    """Converts ``RawSample`` counts to an ``ImuSample`` using the current device configuration."""
+
+    def __init__(self, settings: UnitsSettings = DEFAULT_UNITS_SETTINGS) -> None:
+        self.settings = settings
+        self._board = rotation_matrix(settings.board_orientation)
+        self.info: DeviceInfo | None = None
+        self._configure(
+            gyro_fs=mpu9250.gyro_fs_code(settings.text_gyro_range_dps),
+            accel_fs=mpu9250.accel_fs_code(settings.text_accel_range_g),
+            asa=settings.text_asa,
+        )
+
+    def _configure(self, gyro_fs: int, accel_fs: int, asa: tuple[int, int, int]) -> None:
+        board = self._board
+        gyro_scale = math.radians(1.0) / mpu9250.gyro_lsb_per_dps(gyro_fs)
+        accel_scale = STANDARD_GRAVITY_MPS2 / mpu9250.accel_lsb_per_g(accel_fs)
+        # Fold range scale, axis alignment and board rotation into one matrix per sensor, so the
+        # per-sample work is a single 3x3 product each.
+        self._gyro_m = board * gyro_scale
+        self._accel_m = board * accel_scale
+        per_axis = [mpu9250.asa_factor(a) * mpu9250.MAG_UT_PER_LSB_16BIT for a in asa]
+        ak_to_accel = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        self._mag_m = board @ ak_to_accel @ np.diag(per_axis)
+
+    def set_device_info(self, info: DeviceInfo) -> None:
+        """Use the ranges and ASA values the firmware reported."""
+        self.info = info
+        self._configure(info.gyro_fs_code, info.accel_fs_code, info.asa)
+
+    def convert(self, raw: RawSample, time_s: float, dt_s: float, lost_before: int = 0) -> ImuSample:
+        status = raw.mag_status
+        mag = None
+        if status & MagStatus.NEW and not status & _MAG_INVALID:
+            mag = self._mag_m @ np.asarray(raw.mag, dtype=float)
+        temperature = (
+            math.nan if raw.temperature is None else mpu9250.temperature_degc(raw.temperature)
+        )
+        return ImuSample(
+            time_s=time_s,
+            dt_s=dt_s,
+            gyro_rads=self._gyro_m @ np.asarray(raw.gyro, dtype=float),
+            accel_mps2=self._accel_m @ np.asarray(raw.accel, dtype=float),
+            mag_ut=mag,
+            temperature_c=temperature,
+            raw=raw,
+            lost_before=lost_before,
+        )

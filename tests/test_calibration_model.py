@@ -1,0 +1,85 @@
+"""Applying a calibration set, and its file round trip."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bridge.calibration import CalibrationSet, Calibrator
+from bridge.calibration.store import CalibrationFileError, load, loads, save
+from bridge.records import ImuSample
+
+
+def sample(gyro=(0.1, 0.2, 0.3), accel=(1.0, 2.0, -9.0), mag=(10.0, 20.0, 30.0), temp=30.0):
+    return ImuSample(
+        time_s=0.0,
+        dt_s=0.005,
+        gyro_rads=np.array(gyro),
+        accel_mps2=np.array(accel),
+        mag_ut=None if mag is None else np.array(mag),
+        temperature_c=temp,
+    )
+
+
+def test_identity_changes_nothing():
+    s = Calibrator().apply(sample())
+    assert s.gyro_rads == pytest.approx([0.1, 0.2, 0.3])
+    assert s.mag_ut == pytest.approx([10, 20, 30])
+
+
+def test_model_against_hand_computation():
+    cal = CalibrationSet(
+        gyro_bias_rads=(0.01, -0.02, 0.03),
+        gyro_temp_coeff_rads_per_degc=(0.001, 0.0, 0.0),
+        reference_temperature_c=25.0,
+        accel_offset_mps2=(0.5, -0.5, 0.0),
+        accel_scale=(1.1, 0.9, 1.0),
+        mag_offset_ut=(5.0, -5.0, 10.0),
+        mag_diag=(1.0, 2.0, 1.0),
+        mag_offdiag=(0.5, 0.0, 0.0),
+    )
+    s = Calibrator(cal).apply(sample())
+    assert s.gyro_rads == pytest.approx([0.1 - 0.01 - 0.005, 0.22, 0.27])
+    assert s.accel_mps2 == pytest.approx([0.55, 2.25, -9.0])
+    m = np.array([5.0, 25.0, 20.0])
+    assert s.mag_ut == pytest.approx([m[0] + 0.5 * m[1], 0.5 * m[0] + 2 * m[1], m[2]])
+
+
+def test_no_temperature_no_temperature_term():
+    cal = CalibrationSet(
+        gyro_temp_coeff_rads_per_degc=(1.0, 1.0, 1.0), reference_temperature_c=20.0
+    )
+    s = Calibrator(cal).apply(sample(temp=math.nan, mag=None))
+    assert s.gyro_rads == pytest.approx([0.1, 0.2, 0.3])
+    assert s.mag_ut is None
+
+
+def test_file_round_trip(tmp_path):
+    cal = CalibrationSet(gyro_bias_rads=(0.01, 0.02, -0.03), mag_offdiag=(0.1, -0.2, 0.3))
+    path = tmp_path / "sub" / "cal.toml"
+    save(cal, path)
+    back = load(path)
+    assert back.gyro_bias_rads == cal.gyro_bias_rads
+    assert back.mag_offdiag == cal.mag_offdiag
+    assert math.isnan(back.reference_temperature_c)
+    assert [p.name for p in path.parent.iterdir()] == ["cal.toml"]  # no temp file left behind
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("not toml [", "not valid TOML"),
+        ("x = 1", "expected a [calibration] table"),
+        ("[calibration]\nbogus = 1", "unknown key 'bogus'"),
+        ("[calibration]\ngyro_bias_rads = [1, 2]", "list of 3 numbers"),
+        ("[calibration]\nreference_temperature_c = 'hot'", "must be a number"),
+    ],
+)
+def test_bad_files_are_explained(text, message):
+    with pytest.raises(CalibrationFileError, match=message.replace("[", r"\[")):
+        loads(text)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(CalibrationFileError, match="not found"):
+        load(tmp_path / "nope.toml")
