@@ -59,6 +59,9 @@ class RawSample:
     seq: int | None = None
     """Packet sequence number, 16-bit, wraps; gaps mean lost samples."""
     arrival_s: float = 0.0
+    lost_before: int = 0
+    """Packets lost (sequence gap) since the previous sample, as the frame decoder counted them;
+    always 0 for the text format and for the first sample after a device restart."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,8 +153,6 @@ class ImuSample:
     mag_ut: np.ndarray | None
     temperature_c: float = math.nan
     raw: RawSample | None = None
-    lost_before: int = 0
-    """Samples lost (sequence gap) just before this one."""
 
 
 @dataclass(slots=True)
