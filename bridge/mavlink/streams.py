@@ -1,0 +1,173 @@
+"""The stream table: which messages the endpoint sends periodically, at which intervals, and when.
+
+Each connection owns one ``StreamSchedule`` so a ground station that slows a stream (MAVProxy asks
+for 4 Hz of everything when it connects) does not slow it for the other outputs, just as
+ArduPilot keeps its stream rates per port.
+
+Scheduling: a stream has an interval and a due time. Sample-driven streams are checked once per
+sample and sent on the first sample at or after the due time; then ``due += interval``, or, if
+the stream is more than one interval late (a gap in the samples, a new interval), ``due = now +
+interval``. 50 Hz from 200 Hz samples is therefore exactly every 4th sample, with no beating. A
+sample that is early by less than half a sample period counts as on time, so jittery arrival
+stamps still pick the nearest sample. Sample-driven intervals are clamped to the sample period:
+the device cannot be sampled faster than it runs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+MSG_HEARTBEAT = 0
+MSG_SYS_STATUS = 1
+MSG_SCALED_IMU = 26
+MSG_RAW_IMU = 27
+MSG_ATTITUDE = 30
+MSG_ATTITUDE_QUATERNION = 31
+MSG_LOCAL_POSITION_NED = 32
+MSG_HIGHRES_IMU = 105
+MSG_AUTOPILOT_VERSION = 148
+MSG_MESSAGE_INTERVAL = 244
+MSG_NAMED_VALUE_FLOAT = 251
+
+SAMPLE_DRIVEN: tuple[int, ...] = (
+    MSG_RAW_IMU,
+    MSG_SCALED_IMU,
+    MSG_HIGHRES_IMU,
+    MSG_ATTITUDE,
+    MSG_ATTITUDE_QUATERNION,
+    MSG_LOCAL_POSITION_NED,
+)
+"""Streams sent from ``publish`` (one check per sample), in sending order."""
+
+CLOCK_DRIVEN: tuple[int, ...] = (MSG_HEARTBEAT, MSG_SYS_STATUS, MSG_NAMED_VALUE_FLOAT)
+"""Streams sent from ``tick`` on the endpoint clock (NAMED_VALUE_FLOAT carries MAG_HDG)."""
+
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    1: (MSG_RAW_IMU, MSG_SCALED_IMU, MSG_HIGHRES_IMU),  # MAV_DATA_STREAM_RAW_SENSORS
+    2: (MSG_SYS_STATUS,),  # MAV_DATA_STREAM_EXTENDED_STATUS
+    6: (MSG_LOCAL_POSITION_NED,),  # MAV_DATA_STREAM_POSITION
+    10: (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION),  # MAV_DATA_STREAM_EXTRA1
+}
+"""REQUEST_DATA_STREAM groups, modelled on ArduPilot's (RAW_IMU in RAW_SENSORS, SYS_STATUS in
+EXTENDED_STATUS, LOCAL_POSITION_NED in POSITION, ATTITUDE in EXTRA1); 0 (ALL) means all of them."""
+DATA_STREAM_ALL = 0
+
+_EPSILON_S = 1e-9
+"""Tolerance for float round-off when the sample period is not known."""
+
+
+@dataclass
+class _StreamState:
+    default_interval_s: float | None
+    requested_interval_s: float | None
+    sample_driven: bool
+    next_due_s: float | None = None
+
+
+def interval_from_rate(rate_hz: float) -> float | None:
+    """Rate in Hz -> interval in s; 0 means the stream is off (None)."""
+    if not math.isfinite(rate_hz) or rate_hz < 0:
+        raise ValueError(f"a stream rate must be a finite number >= 0 Hz, got {rate_hz!r}")
+    return None if rate_hz == 0 else 1.0 / rate_hz
+
+
+class StreamSchedule:
+    """Intervals and due times of the periodic streams of one connection.
+
+    ``default_rates_hz`` maps message id -> default rate (0 = off by default); it also defines
+    which ids this schedule knows. ``sample_period_s`` (None while unknown) clamps sample-driven
+    intervals.
+    """
+
+    def __init__(self, default_rates_hz: dict[int, float], sample_period_s: float | None = None):
+        self._streams: dict[int, _StreamState] = {}
+        for msg_id, rate_hz in default_rates_hz.items():
+            interval = interval_from_rate(rate_hz)
+            self._streams[msg_id] = _StreamState(
+                default_interval_s=interval,
+                requested_interval_s=interval,
+                sample_driven=msg_id in SAMPLE_DRIVEN,
+            )
+        self._sample_period_s = sample_period_s
+
+    def knows(self, msg_id: int) -> bool:
+        return msg_id in self._streams
+
+    @property
+    def sample_period_s(self) -> float | None:
+        return self._sample_period_s
+
+    def set_sample_period(self, period_s: float | None) -> None:
+        """The device's sample period (s); sample-driven intervals are clamped to it."""
+        if period_s is not None and not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(
+                f"sample period must be a positive number of seconds, got {period_s!r}"
+            )
+        self._sample_period_s = period_s
+
+    def interval_s(self, msg_id: int) -> float | None:
+        """The interval actually used (after clamping), or None when the stream is stopped."""
+        state = self._streams[msg_id]
+        interval = state.requested_interval_s
+        if interval is None:
+            return None
+        if state.sample_driven and self._sample_period_s is not None:
+            interval = max(interval, self._sample_period_s)
+        return interval
+
+    def interval_us(self, msg_id: int) -> int:
+        """As MESSAGE_INTERVAL reports it: -1 stopped, 0 not available, else microseconds."""
+        if msg_id not in self._streams:
+            return 0
+        interval = self.interval_s(msg_id)
+        if interval is None:
+            return -1
+        return max(1, min(2**31 - 1, round(interval * 1e6)))
+
+    def set_interval(self, msg_id: int, interval_s: float | None) -> None:
+        """Request an interval (s), None to stop; the next check sends at once."""
+        if interval_s is not None and not (math.isfinite(interval_s) and interval_s > 0):
+            raise ValueError(
+                f"a stream interval must be a positive number of seconds, got {interval_s!r}"
+            )
+        state = self._streams[msg_id]
+        state.requested_interval_s = interval_s
+        state.next_due_s = None
+
+    def reset_to_default(self, msg_id: int) -> None:
+        self.set_interval(msg_id, self._streams[msg_id].default_interval_s)
+
+    def set_group_rate(self, msg_ids: Iterable[int], rate_hz: float | None) -> None:
+        """REQUEST_DATA_STREAM semantics: a rate in Hz, 0 to stop, None for the defaults."""
+        for msg_id in msg_ids:
+            if msg_id not in self._streams:
+                continue
+            if rate_hz is None:
+                self.reset_to_default(msg_id)
+            else:
+                self.set_interval(msg_id, interval_from_rate(rate_hz))
+
+    def due(self, msg_id: int, now_s: float) -> bool:
+        """True when ``msg_id`` should be sent at ``now_s``; advances its due time if so."""
+        state = self._streams[msg_id]
+        interval = self.interval_s(msg_id)
+        if interval is None:
+            return False
+        if state.next_due_s is None:
+            state.next_due_s = now_s + interval
+            return True
+        tolerance = _EPSILON_S
+        if state.sample_driven and self._sample_period_s is not None:
+            tolerance = 0.5 * self._sample_period_s
+        early_s = state.next_due_s - now_s
+        if tolerance < early_s <= interval + tolerance:
+            return False
+        if early_s > interval + tolerance or -early_s > interval:
+            # The clock went back (a restarted replay) or the stream is more than one interval
+            # late (a gap in the samples): start a new phase here.
+            state.next_due_s = now_s + interval
+        else:
+            state.next_due_s += interval
+        return True
