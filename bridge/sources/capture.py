@@ -1,0 +1,326 @@
+"""Recording and replay of raw device bytes, so a session can be reproduced exactly.
+
+``CaptureWriter`` wraps a live source and appends every chunk its ``read()`` returned, stamped
+with its arrival time; ``CaptureSource`` plays such a file back as a ``ByteSource`` at the recorded
+pace (or faster), so the frames, units, calibration and estimator stages see the same bytes with
+the same timing as in the recorded session. Host commands are not recorded: a capture is what the
+device said, not what it was told.
+
+File format, version 1 (all integers little-endian)::
+
+    magic      b"IMUBRIDGE-CAPTURE 1\\n"                     (20 bytes)
+    record*    time_us  u64   arrival time, microseconds since capture start
+               length   u32   number of data bytes that follow
+               data     length bytes, exactly as the source returned them
+
+A file ends after any complete record. A recorder that died mid-write leaves a truncated tail (a
+partial header or fewer data bytes than ``length``); replay counts it in ``truncated_bytes``, logs
+it and finishes cleanly after the last complete record.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import struct
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+from bridge.sources.base import ByteSource, SourceError, SourceEvent
+
+log = logging.getLogger(__name__)
+
+MAGIC = b"IMUBRIDGE-CAPTURE 1\n"
+"""First bytes of every capture file (format version 1)."""
+_MAGIC_PREFIX = b"IMUBRIDGE-CAPTURE "
+_RECORD_HEADER = struct.Struct("<QI")
+_FLUSH_INTERVAL_S = 1.0
+"""How often the writer pushes buffered records to the OS, bounding loss on a crash."""
+
+
+@dataclass(frozen=True, slots=True)
+class CaptureRecord:
+    """One recorded chunk: ``time_s`` since capture start and the bytes that arrived then."""
+
+    time_s: float
+    data: bytes
+
+
+class _RecordReader:
+    """Reads records from an open capture file positioned just after the magic line."""
+
+    def __init__(self, file: BinaryIO, path: str) -> None:
+        self._file = file
+        self._path = path
+        self.records = 0
+        self.truncated_bytes = 0
+        """Bytes of an incomplete record at the end of the file (0 for a clean file)."""
+        self.exhausted = False
+
+    def next(self) -> CaptureRecord | None:
+        if self.exhausted:
+            return None
+        header = self._file.read(_RECORD_HEADER.size)
+        if len(header) < _RECORD_HEADER.size:
+            self._end(len(header), "a partial record header")
+            return None
+        time_us, length = _RECORD_HEADER.unpack(header)
+        data = self._file.read(length)
+        if len(data) < length:
+            self._end(
+                _RECORD_HEADER.size + len(data),
+                f"a record of {length} bytes with only {len(data)} present",
+            )
+            return None
+        self.records += 1
+        return CaptureRecord(time_s=time_us / 1e6, data=data)
+
+    def _end(self, tail_bytes: int, what: str) -> None:
+        self.exhausted = True
+        if tail_bytes:
+            self.truncated_bytes = tail_bytes
+            log.warning(
+                "capture %s is truncated after record %d: %s (%d bytes ignored)",
+                self._path,
+                self.records,
+                what,
+                tail_bytes,
+            )
+
+
+def _open_capture(path: str) -> BinaryIO:
+    """Open a capture for reading and check its magic line, or raise ``SourceError``."""
+    try:
+        file = open(path, "rb")  # noqa: SIM115 - the caller owns and closes it
+    except FileNotFoundError:
+        raise SourceError(f"capture file {path} not found") from None
+    except IsADirectoryError:
+        raise SourceError(f"capture file {path} is a directory, not a capture file") from None
+    except OSError as exc:
+        raise SourceError(f"cannot read capture file {path}: {exc.strerror or exc}") from exc
+    head = file.read(len(MAGIC))
+    if head != MAGIC:
+        file.close()
+        if head.startswith(_MAGIC_PREFIX):
+            raise SourceError(
+                f"capture file {path} has an unsupported format version "
+                f"{head[len(_MAGIC_PREFIX) :].strip()!r}; this version reads {MAGIC.strip()!r}"
+            )
+        raise SourceError(
+            f"{path} is not an imu-bridge capture: expected it to start with {MAGIC!r}, "
+            f"found {head[: len(MAGIC)]!r}"
+        )
+    return file
+
+
+def iter_capture(path: str | os.PathLike[str]) -> Iterator[CaptureRecord]:
+    """All complete records of a capture, in file order; raises ``SourceError`` like replay."""
+    name = os.fspath(path)
+    with _open_capture(name) as file:
+        reader = _RecordReader(file, name)
+        while (record := reader.next()) is not None:
+            yield record
+
+
+class CaptureWriter:
+    """A ``ByteSource`` that passes another one through and records what it reads.
+
+    The file is created by ``open()`` (after the wrapped source opened), and the capture clock
+    starts then. ``close()`` closes both the file and the wrapped source.
+    """
+
+    def __init__(
+        self,
+        source: ByteSource,
+        path: str | os.PathLike[str],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._source = source
+        self._path = os.fspath(path)
+        self._clock = clock
+        self._file: BinaryIO | None = None
+        self._start_s = 0.0
+        self._last_flush_s = 0.0
+        self.records_written = 0
+        self.bytes_recorded = 0
+
+    @property
+    def path(self) -> str:
+        return self._path
+
+    @property
+    def source(self) -> ByteSource:
+        return self._source
+
+    @property
+    def description(self) -> str:
+        return f"{self._source.description}, recording to {self._path}"
+
+    @property
+    def connected(self) -> bool:
+        return self._source.connected
+
+    @property
+    def finished(self) -> bool:
+        return self._source.finished
+
+    def open(self) -> None:
+        self._source.open()
+        try:
+            file = open(self._path, "wb")  # noqa: SIM115 - held until close()
+        except OSError as exc:
+            self._source.close()
+            raise SourceError(
+                f"cannot write capture file {self._path}: {exc.strerror or exc}"
+            ) from exc
+        file.write(MAGIC)
+        self._file = file
+        self._start_s = self._clock()
+        self._last_flush_s = self._start_s
+
+    def read(self, timeout_s: float) -> bytes:
+        data = self._source.read(timeout_s)
+        if data and self._file is not None:
+            now = self._clock()
+            time_us = max(0, round((now - self._start_s) * 1e6))
+            self._file.write(_RECORD_HEADER.pack(time_us, len(data)))
+            self._file.write(data)
+            self.records_written += 1
+            self.bytes_recorded += len(data)
+            if now - self._last_flush_s >= _FLUSH_INTERVAL_S:
+                self.flush()
+        return data
+
+    def write(self, data: bytes) -> None:
+        self._source.write(data)
+
+    def drain_events(self) -> list[SourceEvent]:
+        return self._source.drain_events()
+
+    def flush(self) -> None:
+        if self._file is not None:
+            self._file.flush()
+            self._last_flush_s = self._clock()
+
+    def close(self) -> None:
+        file, self._file = self._file, None
+        try:
+            if file is not None:
+                file.close()
+        finally:
+            self._source.close()
+
+
+class CaptureSource:
+    """Replays a capture file as a ``ByteSource``.
+
+    ``speed`` scales the recorded pace: 1.0 real time, 2.0 twice as fast, 0 or ``inf`` as fast
+    as the reader asks. Pacing starts at the first ``read()``, so a slow start-up elsewhere in the
+    pipeline does not make the first chunks burst out late. Each ``read()`` returns one recorded
+    chunk, exactly as it was recorded. ``finished`` turns True once the last complete record was
+    delivered; a truncated tail is counted in ``truncated_bytes``.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        speed: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if math.isnan(speed) or speed < 0:
+            raise ValueError(
+                f"capture replay speed must be >= 0 (0 = as fast as possible), got {speed}"
+            )
+        self._path = os.fspath(path)
+        self._speed = speed
+        self._clock = clock
+        self._file: BinaryIO | None = None
+        self._reader: _RecordReader | None = None
+        self._pending: CaptureRecord | None = None
+        self._start_s: float | None = None
+        self._finished = False
+        self.bytes_replayed = 0
+        self.write_bytes_dropped = 0
+        """Host command bytes the pipeline sent to the replay; a recording cannot answer them."""
+
+    @property
+    def path(self) -> str:
+        return self._path
+
+    @property
+    def description(self) -> str:
+        pace = "as fast as possible" if self._as_fast_as_possible else f"x{self._speed:g}"
+        return f"capture {Path(self._path).name} ({pace})"
+
+    @property
+    def connected(self) -> bool:
+        return self._reader is not None and not self._finished
+
+    @property
+    def finished(self) -> bool:
+        return self._finished
+
+    @property
+    def records_replayed(self) -> int:
+        return 0 if self._reader is None else self._reader.records - (self._pending is not None)
+
+    @property
+    def truncated_bytes(self) -> int:
+        return 0 if self._reader is None else self._reader.truncated_bytes
+
+    @property
+    def _as_fast_as_possible(self) -> bool:
+        return self._speed == 0 or math.isinf(self._speed)
+
+    def open(self) -> None:
+        if self._file is not None:
+            return
+        self._file = _open_capture(self._path)
+        self._reader = _RecordReader(self._file, self._path)
+
+    def read(self, timeout_s: float) -> bytes:
+        if self._reader is None:
+            raise SourceError(f"{self.description}: read() before open()")
+        if self._finished:
+            time.sleep(max(0.0, timeout_s))
+            return b""
+        now = self._clock()
+        if self._start_s is None:
+            self._start_s = now
+        if self._pending is None:
+            self._pending = self._reader.next()
+            if self._pending is None:
+                self._finish()
+                return b""
+        record = self._pending
+        if not self._as_fast_as_possible:
+            due_s = self._start_s + record.time_s / self._speed
+            if due_s > now:
+                wait_s = min(due_s - now, max(0.0, timeout_s))
+                time.sleep(wait_s)
+                if self._clock() < due_s:
+                    return b""
+        self._pending = None
+        self.bytes_replayed += len(record.data)
+        return record.data
+
+    def write(self, data: bytes) -> None:
+        self.write_bytes_dropped += len(data)
+
+    def drain_events(self) -> list[SourceEvent]:
+        return []
+
+    def close(self) -> None:
+        file, self._file = self._file, None
+        if file is not None:
+            file.close()
+
+    def _finish(self) -> None:
+        if not self._finished:
+            self._finished = True
+            log.info("capture %s finished", self._path)
+        self.close()

@@ -1,0 +1,585 @@
+"""The built-in simulated Arduino: firmware behaviour on the far end of a pseudo-terminal.
+
+A thread owns the master side of a pty and acts like the imu_bridge firmware on a Nano: it sends
+INFO at boot, then one SAMPLE per data-ready instant (binary COBS packets, or the 2015 report's
+text lines), and answers host commands (REQUEST_INFO, SET_RATE, SET_RANGES, SET_FORMAT). The
+bridge opens the slave side with an ordinary ``SerialSource``, so the whole serial path, including
+reconnects, is exercised without hardware.
+
+Like the real board:
+
+- Opening the port reboots it (``reset_on_open``): a Nano resets when the host asserts DTR, so
+  after the host opens the port the firmware boots again after ``boot_delay_s``: sequence numbers
+  restart at 0, rate, ranges and format return to their defaults, and INFO is the first packet.
+  (The pty has no DTR line; the simulator sees the open as the master's hang-up flag clearing.)
+  The boot delay also keeps INFO out of the input flush pyserial performs right after opening.
+- Nobody listening means bytes are lost, as on a UART: while no host has the port open nothing
+  is written, and in real time, when the host reads too slowly and the pty buffer fills, whole
+  packets are dropped and counted rather than the thread blocking.
+- ``unplug()`` closes the master (the host's reads then fail: EIO or end-of-file) and removes
+  ``link_path``; ``replug()`` opens a fresh pty and points ``link_path`` at it again, so a
+  reconnecting ``SerialSource`` finds the device at the same path.
+
+Timing: samples are due at ``t0 + k / rate_hz`` on ``clock``; the thread sleeps until each due
+time, so errors do not accumulate. If it falls behind by more than ``_MAX_LAG_S`` (a stalled
+machine), it re-anchors at the current time instead of bursting the backlog, and counts a stall.
+``truth_sink(t_wall, truth)`` is called from the simulator thread for every generated sample with
+``t_wall`` the clock time of that sample's data-ready instant, so the bridge can line ground truth
+up with the samples on its own clock. With ``realtime=False`` the samples are produced as fast as
+the host consumes them, and ``t_wall`` runs on the same ``t0 + k / rate_hz`` timeline starting at
+boot (it then runs ahead of the clock).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import logging
+import os
+import queue
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from bridge.protocol import binary as wire
+from bridge.protocol import text as text_wire
+from bridge.protocol.decoder import FrameDecoder
+from bridge.records import DeviceText, HostCommand, HostCommandType
+from bridge.sim.device import SimulatedImu
+from bridge.sim.motion import TruthState
+from bridge.sim.scenarios import Scenario, create_scenario
+from bridge.sim.sensor import Mpu9250Model
+from bridge.sources.base import SourceError
+
+log = logging.getLogger(__name__)
+
+FORMATS = ("binary", "text")
+_MAX_LAG_S = 0.2
+"""Lag behind the due time past which the simulator skips ahead instead of catching up."""
+_DETACHED_POLL_S = 0.005
+"""How often the simulator checks whether a host opened the port while nobody has it open."""
+_MAX_QUEUED_BYTES = 4096
+"""Output backlog (beyond the pty buffer) past which new packets are dropped in real time."""
+_FAST_BATCH_BYTES = 1024
+"""With realtime=False, samples are generated in batches of about this many wire bytes."""
+_READ_CHUNK_BYTES = 4096
+_REQUEST_TIMEOUT_S = 2.0
+_MAV_SEVERITY_WARNING = 4
+MIN_SET_RATE_HZ = 10
+MAX_SET_RATE_HZ = 1000
+"""SET_RATE range the firmware accepts (PROTOCOL.md, SET_RATE)."""
+
+
+def produced_rate_hz(requested_hz: int) -> float:
+    """The rate the MPU-9250 produces for a SET_RATE request: 1 kHz / (1 + SMPLRT_DIV) with
+    SMPLRT_DIV = round(1000 / rate) - 1 (rounding half up, as the firmware's C ``round``)."""
+    divider = int(1000.0 / requested_hz + 0.5) - 1
+    return 1000.0 / (1 + divider)
+
+
+@dataclass(frozen=True)
+class SimArduinoSettings:
+    """How the simulated board behaves.
+
+    ``scenario`` names a motion from ``bridge.sim.scenarios``; ``fmt`` is ``"binary"`` or
+    ``"text"``; ``rate_hz`` the boot sample rate; ``seed`` makes motion and sensor noise
+    reproducible (every boot replays the same data). ``realtime`` paces samples on the clock;
+    False produces them as fast as the host reads. ``link_path``: a stable symlink to the pty
+    slave, so a consumer can reopen it by name after ``replug()``. ``reset_on_open`` reboots the
+    board when a host opens the port, as DTR does on a Nano; ``boot_delay_s`` is the time from
+    that open (or from ``start``/``replug``) to INFO.
+    """
+
+    scenario: str = "tumble"
+    fmt: str = "binary"
+    rate_hz: float = 200.0
+    seed: int = 0
+    realtime: bool = True
+    link_path: str | None = None
+    reset_on_open: bool = True
+    boot_delay_s: float = 0.05
+
+
+DEFAULT_SIM_ARDUINO = SimArduinoSettings()
+
+
+@dataclass(frozen=True, slots=True)
+class SimArduinoStats:
+    """Counters since ``start()``; bytes are wire bytes incl. COBS framing or newlines."""
+
+    boots: int = 0
+    samples_generated: int = 0
+    samples_sent: int = 0
+    samples_dropped: int = 0
+    """Generated while nobody listened or the pty buffer was full; lost like on a UART."""
+    bytes_sent: int = 0
+    infos_sent: int = 0
+    commands_received: int = 0
+    commands_rejected: int = 0
+    stalls: int = 0
+    """Times the thread fell behind by more than 0.2 s and skipped ahead."""
+    host_attached: bool = False
+
+
+class _Counters:
+    def __init__(self) -> None:
+        self.boots = 0
+        self.samples_generated = 0
+        self.samples_sent = 0
+        self.samples_dropped = 0
+        self.bytes_sent = 0
+        self.infos_sent = 0
+        self.commands_received = 0
+        self.commands_rejected = 0
+        self.stalls = 0
+
+
+class _Pty:
+    """One pty pair: the master fd the firmware side writes to and the slave's path."""
+
+    def __init__(self) -> None:
+        try:
+            master, slave = os.openpty()
+        except OSError as exc:
+            raise SourceError(f"cannot create a pseudo-terminal for the simulator: {exc}") from exc
+        try:
+            self.slave_name = os.ttyname(slave)
+            # Raw and without echo, so host commands are not reflected back and no byte is
+            # translated; the settings stay with the pty while the master is open.
+            tty.setraw(slave)
+            os.set_blocking(master, False)
+        except OSError as exc:
+            os.close(master)
+            raise SourceError(f"cannot set up the simulator's pseudo-terminal: {exc}") from exc
+        finally:
+            # Not holding the slave lets the master see when a host opens or closes it (hang-up).
+            os.close(slave)
+        self.master: int | None = master
+
+    def host_attached(self) -> bool:
+        """True while some process has the slave open (the master's hang-up flag is clear)."""
+        if self.master is None:
+            return False
+        poller = select.poll()
+        poller.register(self.master, select.POLLIN)
+        return all(not events & select.POLLHUP for _, events in poller.poll(0))
+
+    def close(self) -> None:
+        master, self.master = self.master, None
+        if master is not None:
+            os.close(master)
+
+
+class SimulatedArduino:
+    """The simulated board; ``start()`` it, open ``port`` with a ``SerialSource``, ``stop()`` it.
+
+    ``truth_sink`` is called from the simulator thread; keep it quick and thread-safe.
+    """
+
+    def __init__(
+        self,
+        settings: SimArduinoSettings = DEFAULT_SIM_ARDUINO,
+        truth_sink: Callable[[float, TruthState], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if settings.fmt not in FORMATS:
+            raise ValueError(
+                f"simulator format {settings.fmt!r} unknown; expected one of {FORMATS}"
+            )
+        if not 0 < settings.rate_hz <= MAX_SET_RATE_HZ:
+            raise ValueError(
+                f"simulator rate_hz must be in (0, {MAX_SET_RATE_HZ}] Hz, got {settings.rate_hz}"
+            )
+        if not settings.boot_delay_s >= 0:
+            raise ValueError(f"simulator boot_delay_s must be >= 0, got {settings.boot_delay_s}")
+        self._settings = settings
+        self._truth_sink = truth_sink
+        self._clock = clock
+        self._scenario: Scenario = create_scenario(settings.scenario, settings.seed)
+        self._counters = _Counters()
+        self._pty: _Pty | None = None
+        self._slave_name = ""
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._requests: queue.Queue[tuple[str, threading.Event]] = queue.Queue()
+        self._wake_r, self._wake_w = -1, -1
+        self._attached = False
+        # Firmware state, reset at every boot.
+        self._imu: SimulatedImu | None = None
+        self._fmt = settings.fmt
+        self._boot_at_s: float | None = None
+        self._t0_s = 0.0
+        self._k = 0
+        self._rate_hz = settings.rate_hz
+        self._decoder = FrameDecoder("binary")
+        self._out = bytearray()
+
+    # ----------------------------------------------------------------- control (caller thread)
+
+    @property
+    def settings(self) -> SimArduinoSettings:
+        return self._settings
+
+    @property
+    def port(self) -> str:
+        """The path a ``SerialSource`` should open: ``link_path`` if set, else the pty slave."""
+        return self._settings.link_path or self._slave_name
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def stats(self) -> SimArduinoStats:
+        c = self._counters
+        return SimArduinoStats(
+            boots=c.boots,
+            samples_generated=c.samples_generated,
+            samples_sent=c.samples_sent,
+            samples_dropped=c.samples_dropped,
+            bytes_sent=c.bytes_sent,
+            infos_sent=c.infos_sent,
+            commands_received=c.commands_received,
+            commands_rejected=c.commands_rejected,
+            stalls=c.stalls,
+            host_attached=self._attached,
+        )
+
+    def start(self) -> None:
+        """Create the pty (and ``link_path``) and start the firmware thread; or SourceError."""
+        if self._thread is not None:
+            raise SourceError("simulated Arduino already started")
+        self._plug()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-arduino", daemon=True)
+        self._thread.start()
+        log.info("simulated Arduino on %s (%s)", self.port, self._settings.scenario)
+
+    def stop(self) -> None:
+        """Stop the thread, close the pty and remove ``link_path``; idempotent."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._stop.set()
+            self._wake()
+            thread.join(timeout=_REQUEST_TIMEOUT_S)
+            if thread.is_alive():
+                log.error("simulated Arduino thread did not stop within %.1f s", _REQUEST_TIMEOUT_S)
+        self._unplug()
+        for fd in (self._wake_r, self._wake_w):
+            if fd >= 0:
+                os.close(fd)
+        self._wake_r, self._wake_w = -1, -1
+
+    def unplug(self) -> None:
+        """Pull the cable: close the master and remove ``link_path``; returns once done."""
+        self._request("unplug")
+
+    def replug(self) -> None:
+        """Plug back in: a fresh pty at ``link_path``; the board boots again (INFO, seq 0)."""
+        self._request("replug")
+
+    def __enter__(self) -> SimulatedArduino:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _request(self, what: str) -> None:
+        if not self.running:
+            raise SourceError(f"simulated Arduino is not running; cannot {what}")
+        done = threading.Event()
+        self._requests.put((what, done))
+        self._wake()
+        if not done.wait(_REQUEST_TIMEOUT_S):
+            raise SourceError(f"simulated Arduino did not {what} within {_REQUEST_TIMEOUT_S} s")
+
+    def _wake(self) -> None:
+        if self._wake_w >= 0:
+            with contextlib.suppress(BlockingIOError):  # a wake-up is already pending
+                os.write(self._wake_w, b"x")
+
+    # ----------------------------------------------------------------- pty and link management
+
+    def _plug(self) -> None:
+        pty = _Pty()
+        self._pty = pty
+        self._slave_name = pty.slave_name
+        link = self._settings.link_path
+        if link is not None:
+            try:
+                _point_link(link, pty.slave_name)
+            except OSError as exc:
+                pty.close()
+                self._pty = None
+                raise SourceError(f"cannot create the simulator link {link}: {exc}") from exc
+        self._attached = False
+        self._power_on()
+
+    def _unplug(self) -> None:
+        pty, self._pty = self._pty, None
+        if pty is not None:
+            pty.close()
+        link = self._settings.link_path
+        if link is not None and os.path.islink(link) and os.readlink(link) == self._slave_name:
+            os.unlink(link)
+        self._attached = False
+        self._out.clear()
+        self._imu = None
+        self._boot_at_s = None
+
+    def _power_on(self) -> None:
+        """Schedule a boot; without reset_on_open the board runs from power-on like a Nano."""
+        self._imu = None
+        self._boot_at_s = self._clock() + self._settings.boot_delay_s
+
+    # ----------------------------------------------------------------- firmware (sim thread)
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._serve_requests()
+                timeout_s = self._step()
+                self._wait(timeout_s)
+        except Exception:
+            log.exception("simulated Arduino thread failed")
+            raise
+
+    def _serve_requests(self) -> None:
+        while True:
+            try:
+                what, done = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                if what == "unplug":
+                    self._unplug()
+                    log.info("simulated Arduino unplugged")
+                elif what == "replug" and self._pty is None:
+                    self._plug()
+                    log.info("simulated Arduino replugged on %s", self.port)
+            except SourceError:
+                log.exception("simulated Arduino could not %s", what)
+            finally:
+                done.set()
+
+    def _step(self) -> float:
+        """Do what is due now; return how long the thread may sleep (s)."""
+        pty = self._pty
+        if pty is None:
+            return 0.05
+        attached = pty.host_attached()
+        if attached != self._attached:
+            self._attached = attached
+            if attached:
+                log.debug("host opened the simulated port")
+                if self._settings.reset_on_open:
+                    self._power_on()
+            else:
+                log.debug("host closed the simulated port")
+                self._out.clear()
+                self._decoder = FrameDecoder("binary")
+        now = self._clock()
+        if self._boot_at_s is not None:
+            if now < self._boot_at_s:
+                return min(self._boot_at_s - now, _DETACHED_POLL_S)
+            self._boot(now)
+        if attached:
+            self._read_commands(pty)
+        if self._imu is None:
+            return _DETACHED_POLL_S
+        if self._settings.realtime:
+            return self._emit_realtime(pty, attached)
+        return self._emit_fast(pty, attached)
+
+    def _boot(self, now: float) -> None:
+        s = self._settings
+        self._boot_at_s = None
+        self._imu = SimulatedImu(self._scenario, Mpu9250Model(seed=s.seed), s.rate_hz)
+        self._fmt = s.fmt
+        self._rate_hz = self._imu.rate_hz
+        self._t0_s = now
+        self._k = 0
+        self._out.clear()
+        self._decoder = FrameDecoder("binary")
+        self._counters.boots += 1
+        self._send_info()
+
+    def _emit_realtime(self, pty: _Pty, attached: bool) -> float:
+        now = self._clock()
+        lag_s = now - self._due_s(self._k)
+        if lag_s > _MAX_LAG_S:
+            self._counters.stalls += 1
+            log.debug("simulated Arduino fell %.3f s behind; skipping ahead", lag_s)
+            self._t0_s, self._k = now, 0
+        while self._due_s(self._k) <= now:
+            self._emit_sample(attached)
+        self._flush(pty, attached)
+        wait_s = max(0.0, self._due_s(self._k) - self._clock())
+        return wait_s if attached else min(wait_s, _DETACHED_POLL_S)
+
+    def _emit_fast(self, pty: _Pty, attached: bool) -> float:
+        if not attached:
+            return _DETACHED_POLL_S
+        while len(self._out) < _FAST_BATCH_BYTES:
+            self._emit_sample(attached)
+        self._flush(pty, attached)
+        return 0.0 if not self._out else _DETACHED_POLL_S
+
+    def _due_s(self, k: int) -> float:
+        return self._t0_s + k / self._rate_hz
+
+    def _emit_sample(self, attached: bool) -> None:
+        imu = self._imu
+        assert imu is not None
+        t_wall = self._due_s(self._k)
+        self._k += 1
+        raw, truth = imu.next_sample()
+        self._counters.samples_generated += 1
+        if self._truth_sink is not None:
+            self._truth_sink(t_wall, truth)
+        if self._fmt == "text":
+            packet = text_wire.format_sample(raw)
+        else:
+            packet = wire.encode_sample(raw, raw.seq)
+        self._queue(packet, attached, is_sample=True)
+
+    def _send_info(self) -> None:
+        imu = self._imu
+        if imu is None or self._fmt != "binary":
+            return  # the 2015 text format has no INFO line
+        self._queue(wire.encode_info(imu.info, imu.next_seq()), self._attached, is_sample=False)
+        self._counters.infos_sent += 1
+
+    def _queue(self, packet: bytes, attached: bool, is_sample: bool) -> None:
+        too_full = self._settings.realtime and len(self._out) + len(packet) > _MAX_QUEUED_BYTES
+        if not attached or too_full:
+            if is_sample:
+                self._counters.samples_dropped += 1
+            return
+        self._out += packet
+        if is_sample:
+            self._counters.samples_sent += 1
+
+    def _flush(self, pty: _Pty, attached: bool) -> None:
+        if not attached:
+            self._out.clear()
+            return
+        while self._out and pty.master is not None:
+            try:
+                written = os.write(pty.master, self._out)
+            except BlockingIOError:
+                return  # pty buffer full: keep the backlog, new packets drop past the limit
+            except OSError as exc:
+                if exc.errno != errno.EIO:
+                    raise
+                self._out.clear()  # the host closed the port between the check and the write
+                return
+            self._counters.bytes_sent += written
+            del self._out[:written]
+
+    def _read_commands(self, pty: _Pty) -> None:
+        while pty.master is not None:
+            try:
+                data = os.read(pty.master, _READ_CHUNK_BYTES)
+            except BlockingIOError:
+                return
+            except OSError as exc:
+                if exc.errno != errno.EIO:
+                    raise
+                return  # host went away; the next step notices the hang-up
+            if not data:
+                return
+            corrupt_before = self._decoder.stats.frames_corrupt
+            frames = self._decoder.feed(data, self._clock())
+            if self._decoder.stats.frames_corrupt != corrupt_before:
+                self._counters.commands_rejected += 1
+                self._warn(f"bad command: {self._decoder.stats.last_error}")
+            for frame in frames:
+                if isinstance(frame, HostCommand):
+                    self._handle_command(frame)
+                else:
+                    self._counters.commands_rejected += 1
+                    self._warn(f"unexpected {type(frame).__name__} packet from the host")
+
+    def _handle_command(self, cmd: HostCommand) -> None:
+        """Apply a host command as PROTOCOL.md section 1.4 specifies (INFO or TEXT WARNING)."""
+        imu = self._imu
+        assert imu is not None
+        self._counters.commands_received += 1
+        if cmd.type == HostCommandType.REQUEST_INFO:
+            self._send_info()
+        elif cmd.type == HostCommandType.SET_RATE:
+            if not MIN_SET_RATE_HZ <= cmd.rate_hz <= MAX_SET_RATE_HZ:
+                self._reject(
+                    f"SET_RATE {cmd.rate_hz} Hz out of range {MIN_SET_RATE_HZ}..{MAX_SET_RATE_HZ}"
+                )
+                return
+            imu.set_rate(produced_rate_hz(cmd.rate_hz))
+            # Re-anchor so the next sample is one new period after the last one.
+            if self._k:
+                self._t0_s = self._due_s(self._k - 1)
+                self._k = 1
+            self._rate_hz = imu.rate_hz
+            self._send_info()
+        elif cmd.type == HostCommandType.SET_RANGES:
+            codes = (cmd.gyro_fs_code, cmd.accel_fs_code, cmd.dlpf_cfg)
+            if not (0 <= codes[0] <= 3 and 0 <= codes[1] <= 3 and 1 <= codes[2] <= 6):
+                self._reject(f"SET_RANGES {codes} out of range (gyro 0..3, accel 0..3, dlpf 1..6)")
+                return
+            imu.set_ranges(*codes)
+            self._send_info()
+        elif cmd.type == HostCommandType.SET_FORMAT:
+            self._fmt = "text" if cmd.text_format else "binary"
+            self._send_info()  # switching to binary, INFO comes first; in text, nothing
+        else:
+            self._reject(f"unknown command type 0x{int(cmd.type):02x}")
+
+    def _reject(self, why: str) -> None:
+        self._counters.commands_rejected += 1
+        self._warn(why)
+
+    def _warn(self, text: str) -> None:
+        """A TEXT WARNING to the host, as the firmware reports bad commands (binary only)."""
+        log.debug("simulated Arduino: %s", text)
+        imu = self._imu
+        if imu is None or self._fmt != "binary":
+            return
+        message = DeviceText(
+            severity=_MAV_SEVERITY_WARNING, text=text.encode()[:200].decode("utf-8", "ignore")
+        )
+        self._queue(wire.encode_text(message, imu.next_seq()), self._attached, is_sample=False)
+
+    def _wait(self, timeout_s: float) -> None:
+        """Sleep up to ``timeout_s``, waking early for a host command, room in the pty buffer
+        for a backlog, or a control request."""
+        fds = [self._wake_r]
+        wfds = []
+        pty = self._pty
+        if pty is not None and pty.master is not None and self._attached:
+            fds.append(pty.master)
+            if self._out:
+                wfds.append(pty.master)
+        try:
+            ready, _, _ = select.select(fds, wfds, [], max(0.0, timeout_s))
+        except OSError:
+            return
+        if self._wake_r in ready:
+            with contextlib.suppress(BlockingIOError):
+                os.read(self._wake_r, 64)
+
+
+def _point_link(link: str, target: str) -> None:
+    """Make ``link`` a symlink to ``target`` atomically; refuse to replace a non-link."""
+    if os.path.lexists(link) and not os.path.islink(link):
+        raise FileExistsError(f"{link} exists and is not a symlink; refusing to replace it")
+    tmp = f"{link}.tmp-{os.getpid()}"
+    if os.path.lexists(tmp):
+        os.unlink(tmp)
+    os.symlink(target, tmp)
+    os.replace(tmp, link)

@@ -1,0 +1,243 @@
+"""SerialSource on real pseudo-terminals: open errors a user can act on, data both ways, and
+surviving the device vanishing and coming back at the same path."""
+
+from __future__ import annotations
+
+import errno
+import os
+import termios
+import time
+import tty
+from pathlib import Path
+
+import pytest
+import serial
+
+from bridge.sources.base import ByteSource, SourceError, SourceEventKind
+from bridge.sources.serial_port import (
+    SerialSettings,
+    SerialSource,
+    open_error_message,
+)
+
+
+class Pty:
+    """A real pty pair with a stable symlink, standing in for a USB serial cable."""
+
+    def __init__(self, link: Path) -> None:
+        self.link = link
+        self.master = -1
+        self.plug()
+
+    def plug(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        name = os.ttyname(slave)
+        os.close(slave)
+        self.master = master
+        tmp = self.link.with_suffix(".tmp")
+        tmp.symlink_to(name)
+        os.replace(tmp, self.link)
+
+    def unplug(self) -> None:
+        os.close(self.master)
+        self.master = -1
+        self.link.unlink()
+
+    def read_master(self, n: int, timeout_s: float = 1.0) -> bytes:
+        os.set_blocking(self.master, False)
+        got = b""
+        deadline = time.monotonic() + timeout_s
+        while len(got) < n and time.monotonic() < deadline:
+            try:
+                got += os.read(self.master, n - len(got))
+            except BlockingIOError:
+                time.sleep(0.005)
+        return got
+
+    def close(self) -> None:
+        if self.master >= 0:
+            os.close(self.master)
+        if self.link.is_symlink():
+            self.link.unlink()
+
+
+@pytest.fixture
+def pty(tmp_path: Path):
+    p = Pty(tmp_path / "ttyFAKEUSB0")
+    yield p
+    p.close()
+
+
+def read_until(source: SerialSource, n: int, timeout_s: float = 2.0) -> bytes:
+    got = b""
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        got += source.read(0.05)
+    return got
+
+
+def test_bytes_flow_both_ways(pty: Pty) -> None:
+    source = SerialSource(SerialSettings(port=str(pty.link), baud=500000))
+    assert isinstance(source, ByteSource)
+    assert source.description == f"serial {pty.link} @ 500000 baud"
+    source.open()
+    try:
+        assert source.connected and not source.finished
+        os.write(pty.master, b"\x00hello\x00")
+        assert read_until(source, 7) == b"\x00hello\x00"
+        source.write(b"\x83cmd")
+        assert pty.read_master(4) == b"\x83cmd"
+        assert source.bytes_read == 7 and source.bytes_written == 4
+        t0 = time.monotonic()
+        assert source.read(0.1) == b""  # timeout, nothing sent
+        assert 0.09 <= time.monotonic() - t0 < 0.3
+    finally:
+        source.close()
+    source.close()  # idempotent
+    assert not source.connected
+
+
+def test_unknown_port_lists_what_exists(tmp_path: Path) -> None:
+    missing = str(tmp_path / "ttyUSB9")
+    with pytest.raises(SourceError) as info:
+        SerialSource(SerialSettings(port=missing)).open()
+    message = str(info.value)
+    assert message.startswith(f"serial port {missing} not found; available ports: ")
+    listing = message.split("available ports: ", 1)[1]
+    assert listing  # either real ports or the words "none found"
+    listed = [p.device for p in serial.tools.list_ports.comports()]
+    if not listed:
+        assert listing == "none found"
+    else:
+        assert all(device in listing for device in listed)
+
+
+def test_directory_and_regular_file_are_not_serial_devices(tmp_path: Path) -> None:
+    with pytest.raises(SourceError, match=r"is not a serial device \(it is a directory\)"):
+        SerialSource(SerialSettings(port=str(tmp_path))).open()
+    regular = tmp_path / "capture.bin"
+    regular.write_bytes(b"\x00")
+    with pytest.raises(SourceError, match=r"is not a serial device \(it is a regular file\)"):
+        SerialSource(SerialSettings(port=str(regular))).open()
+
+
+def test_character_device_that_is_not_a_tty() -> None:
+    # /dev/null passes the path checks but rejects serial settings (ENOTTY from termios).
+    with pytest.raises(SourceError, match="/dev/null is not a serial device"):
+        SerialSource(SerialSettings(port="/dev/null")).open()
+
+
+def test_second_open_of_the_same_port_is_busy(pty: Pty) -> None:
+    first = SerialSource(SerialSettings(port=str(pty.link)))
+    first.open()
+    try:
+        with pytest.raises(SourceError, match=r"is busy: another program has it open"):
+            SerialSource(SerialSettings(port=str(pty.link))).open()
+    finally:
+        first.close()
+
+
+@pytest.mark.parametrize(
+    ("exc", "expected"),
+    [
+        (
+            serial.SerialException(errno.EACCES, "could not open port /dev/ttyUSB0: denied"),
+            "permission denied opening /dev/ttyUSB0: add your user to the 'dialout' group "
+            "(sudo usermod -aG dialout $USER) and log in again",
+        ),
+        (PermissionError(errno.EPERM, "Operation not permitted"), "permission denied opening"),
+        (serial.SerialException(errno.EBUSY, "Device or resource busy"), "is busy"),
+        (
+            serial.SerialException(errno.EAGAIN, "Could not exclusively lock port"),
+            "is busy",
+        ),
+        (
+            serial.SerialException(errno.ENOENT, "No such file or directory"),
+            "serial port /dev/ttyUSB0 not found; available ports: ",
+        ),
+        (serial.SerialException(errno.ENXIO, "No such device or address"), "does not answer"),
+        (serial.SerialException(errno.EISDIR, "Is a directory"), "is not a serial device"),
+        (serial.SerialException(errno.EROFS, "Read-only file system"), "could not open serial"),
+    ],
+)
+def test_errno_to_message_mapping(exc: BaseException, expected: str) -> None:
+    assert expected in open_error_message("/dev/ttyUSB0", exc)
+
+
+def test_termios_failure_wrapped_by_pyserial_is_found_in_the_chain() -> None:
+    # pyserial raises a plain SerialException inside ``except termios.error`` (no errno of its
+    # own); the mapping follows the implicit chain to the ENOTTY.
+    def configure() -> None:
+        try:
+            raise termios.error(errno.ENOTTY, "Inappropriate ioctl for device")
+        except termios.error as msg:
+            raise serial.SerialException(f"configure failed: {msg}")  # noqa: B904
+
+    with pytest.raises(serial.SerialException) as info:
+        configure()
+    assert open_error_message("/dev/ttyS4", info.value).startswith(
+        "/dev/ttyS4 is not a serial device"
+    )
+
+
+def test_vanished_device_reconnects_at_the_same_path(pty: Pty) -> None:
+    settings = SerialSettings(port=str(pty.link), reconnect_initial_s=0.05, reconnect_max_s=0.2)
+    source = SerialSource(settings)
+    source.open()
+    try:
+        os.write(pty.master, b"before")
+        assert read_until(source, 6) == b"before"
+        pty.unplug()
+        # The next reads notice the loss, report it once and keep returning b"" on time.
+        t0 = time.monotonic()
+        for _ in range(5):
+            assert source.read(0.05) == b""
+        assert time.monotonic() - t0 < 0.6
+        events = source.drain_events()
+        assert [e.kind for e in events] == [SourceEventKind.DISCONNECTED]
+        assert str(pty.link) in events[0].message and "reconnecting" in events[0].message
+        assert not source.connected
+        source.write(b"lost")
+        assert source.write_bytes_dropped == 4
+        # Still gone for a while: backoff keeps retrying without raising or reporting again.
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            assert source.read(0.05) == b""
+        assert source.drain_events() == []
+        pty.plug()
+        deadline = time.monotonic() + 2.0
+        while not source.connected and time.monotonic() < deadline:
+            source.read(0.05)
+        assert source.connected
+        assert [e.kind for e in source.drain_events()] == [SourceEventKind.RECONNECTED]
+        os.write(pty.master, b"after")
+        assert read_until(source, 5) == b"after"
+        assert source.disconnect_count == 1 and source.reconnect_count == 1
+    finally:
+        source.close()
+
+
+def test_read_while_reconnecting_respects_the_timeout(pty: Pty) -> None:
+    settings = SerialSettings(port=str(pty.link), reconnect_initial_s=1.0, reconnect_max_s=5.0)
+    source = SerialSource(settings)
+    source.open()
+    try:
+        pty.unplug()
+        assert source.read(0.05) == b""
+        durations = []
+        for _ in range(3):
+            t0 = time.monotonic()
+            assert source.read(0.1) == b""
+            durations.append(time.monotonic() - t0)
+        assert all(0.09 <= d < 0.25 for d in durations), durations
+    finally:
+        source.close()
+
+
+def test_read_before_open_is_a_usage_error(pty: Pty) -> None:
+    source = SerialSource(SerialSettings(port=str(pty.link)))
+    with pytest.raises(SourceError, match=r"read\(\) before open\(\)"):
+        source.read(0.01)
+    source.write(b"x")  # nothing to send to yet: dropped and counted
+    assert source.write_bytes_dropped == 1
