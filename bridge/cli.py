@@ -1,8 +1,8 @@
 """The ``imu-bridge`` command line.
 
-    imu-bridge run --sim                     a live MAVLink IMU on UDP 14550, no hardware needed
-    imu-bridge run --port /dev/ttyUSB0       the same from an Arduino with an MPU-9250
-    imu-bridge heading --deg                 ask a running bridge for the magnetic heading
+imu-bridge run --sim                     a live MAVLink IMU on UDP 14550, no hardware needed
+imu-bridge run --port /dev/ttyUSB0       the same from an Arduino with an MPU-9250
+imu-bridge heading --deg                 ask a running bridge for the magnetic heading
 """
 
 from __future__ import annotations
@@ -81,7 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     src = run.add_argument_group("source (exactly one)")
     which = src.add_mutually_exclusive_group(required=True)
-    which.add_argument("--port", metavar="DEV", help="serial device of the Arduino, e.g. /dev/ttyUSB0")
+    which.add_argument(
+        "--port", metavar="DEV", help="serial device of the Arduino, e.g. /dev/ttyUSB0"
+    )
     which.add_argument(
         "--sim", action="store_true", help="built-in simulated Arduino + MPU-9250 on a pty"
     )
@@ -101,8 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--sim-scenario",
         default="tumble",
         choices=sorted(SCENARIOS),
-        help="motion to simulate: "
-        + "; ".join(f"{k}: {v}" for k, v in sorted(SCENARIOS.items())),
+        help="motion to simulate: " + "; ".join(f"{k}: {v}" for k, v in sorted(SCENARIOS.items())),
     )
     sim.add_argument("--sim-truth", metavar="FILE", help="write the ground truth to FILE.csv")
     sim.add_argument(
@@ -224,7 +225,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"imu-bridge: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if args.sim_truth and not args.sim:
-        print("imu-bridge: --sim-truth needs --sim (only the simulator knows the truth)", file=sys.stderr)
+        print(
+            "imu-bridge: --sim-truth needs --sim (only the simulator knows the truth)",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     calibration = None
     if args.calibration:
@@ -261,7 +265,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
             sink = None
             if args.sim_truth:
-                truth_fh = Path(args.sim_truth).open("w", newline="", encoding="utf-8")
+                truth_fh = Path(args.sim_truth).open("w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in finally
                 sink = TruthWriter(truth_fh)
             sim = SimulatedArduino(
                 SimArduinoSettings(

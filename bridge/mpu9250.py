@@ -37,7 +37,9 @@ def accel_lsb_per_g(fs_code: int) -> float:
 def gyro_fs_code(range_dps: int) -> int:
     """FS_SEL code for a gyro range in deg/s (250, 500, 1000, 2000)."""
     if range_dps not in GYRO_RANGES_DPS:
-        raise ValueError(f"gyro range {range_dps} deg/s not supported; expected one of {GYRO_RANGES_DPS}")
+        raise ValueError(
+            f"gyro range {range_dps} deg/s not supported; expected one of {GYRO_RANGES_DPS}"
+        )
     return GYRO_RANGES_DPS.index(range_dps)
 
 

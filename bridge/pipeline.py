@@ -113,7 +113,6 @@ class Pipeline:
         self._first_sample_wait = math.nan
         self._last_mag_s = -math.inf
         self._last_health_s = -math.inf
-        self._lost_mark = 0
         self._lost_window_mark = 0
         self._received_mark = 0
         self._warned_no_info = False
@@ -186,10 +185,8 @@ class Pipeline:
             if not self._warned_no_info:
                 self._warned_no_info = True
                 self._warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
-        lost = self.decoder.stats.samples_lost
-        lost_before, self._lost_mark = lost - self._lost_mark, lost
         time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s)
-        sample = self.units.convert(raw, time_s, dt_s, lost_before)
+        sample = self.units.convert(raw, time_s, dt_s)
         sample = self.calibrator.apply(sample)
         if sample.mag_ut is not None:
             self._last_mag_s = raw.arrival_s
@@ -293,10 +290,9 @@ class Pipeline:
         self._lost_window_mark = self.decoder.stats.samples_lost
         self._received_mark = self.stats.samples
         if self._was_healthy and not health.device_connected and self.source.connected:
-            self._warn("IMU silent: no samples for %.1f s" % self.settings.link_timeout_s)
+            self._warn(f"IMU silent: no samples for {self.settings.link_timeout_s:.1f} s")
         self._was_healthy = health.device_connected
 
     def _warn(self, text: str) -> None:
         log.warning("%s", text)
         self.endpoint.statustext(MAV_SEVERITY_WARNING, text)
-

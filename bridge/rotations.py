@@ -85,7 +85,9 @@ def rotation_matrix(name: str | int) -> np.ndarray:
     ``ROTATION_`` prefix) or by number."""
     if isinstance(name, int):
         if name not in ROTATION_NAMES:
-            raise ValueError(f"unknown rotation number {name}; expected one of {sorted(ROTATION_NAMES)}")
+            raise ValueError(
+                f"unknown rotation number {name}; expected one of {sorted(ROTATION_NAMES)}"
+            )
         key = ROTATION_NAMES[name]
     else:
         key = name.strip().upper().removeprefix("ROTATION_")

@@ -28,7 +28,8 @@ _WRAP_US = 1 << 32
 @dataclass(frozen=True)
 class TimebaseSettings:
     drift_allowance: float = 0.002
-    """How fast (s per s) the firmware-to-bridge offset may grow: 0.2 % covers ceramic resonators."""
+    """How fast (s per s) the firmware-to-bridge offset may grow; 0.2 % covers ceramic
+    resonators."""
     max_gap_s: float = 0.5
     """A firmware-time gap longer than this (or a step backwards) is a device restart or a link
     outage: the mapping restarts and the next ``dt`` falls back to the nominal period."""

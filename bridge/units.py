@@ -80,7 +80,7 @@ class UnitConverter:
         self.info = info
         self._configure(info.gyro_fs_code, info.accel_fs_code, info.asa)
 
-    def convert(self, raw: RawSample, time_s: float, dt_s: float, lost_before: int = 0) -> ImuSample:
+    def convert(self, raw: RawSample, time_s: float, dt_s: float) -> ImuSample:
         status = raw.mag_status
         mag = None
         if status & MagStatus.NEW and not status & _MAG_INVALID:
@@ -96,5 +96,4 @@ class UnitConverter:
             mag_ut=mag,
             temperature_c=temperature,
             raw=raw,
-            lost_before=lost_before,
         )

@@ -23,8 +23,8 @@ def test_unwraps_32_bit_micros():
     tb = Timebase()
     start = (1 << 32) - 10_000
     t0, _ = tb.stamp(start, 5.0)
-    t1, dt1 = tb.stamp((start + 5000) % (1 << 32), 5.005)
-    t2, dt2 = tb.stamp((start + 10_000) % (1 << 32), 5.010)
+    _, dt1 = tb.stamp((start + 5000) % (1 << 32), 5.005)
+    _, dt2 = tb.stamp((start + 10_000) % (1 << 32), 5.010)
     t3, dt3 = tb.stamp((start + 15_000) % (1 << 32), 5.015)
     assert (dt1, dt2, dt3) == pytest.approx((0.005, 0.005, 0.005))
     assert t3 - t0 == pytest.approx(0.015)
@@ -48,7 +48,7 @@ def test_slow_firmware_clock_is_followed():
     for i in range(2001):
         fw_s = i * 0.005
         arrival = fw_s * 1.001 + 0.0005
-        last = tb.stamp(int(round(fw_s * 1e6)), arrival)
+        last = tb.stamp(round(fw_s * 1e6), arrival)
     assert last[0] == pytest.approx(2000 * 0.005 * 1.001 + 0.0005, abs=1e-4)
 
 
