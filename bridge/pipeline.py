@@ -205,9 +205,10 @@ class Pipeline:
         self.timebase.set_nominal_rate(info.rate_hz)
         self.endpoint.set_sample_rate(info.rate_hz)
         model = {0x71: "MPU-9250", 0x73: "MPU-9255"}.get(info.who_am_i, f"0x{info.who_am_i:02X}")
+        # Short enough for one STATUSTEXT (50 characters).
         text = (
-            f"IMU {model} fw {'.'.join(map(str, info.firmware_version))}, {info.rate_hz} Hz, "
-            f"+/-{info.gyro_range_dps} deg/s, +/-{info.accel_range_g} g"
+            f"{model} fw {'.'.join(map(str, info.firmware_version))} {info.rate_hz}Hz "
+            f"{info.gyro_range_dps}dps {info.accel_range_g}g"
         )
         if first:
             log.info("device: %s", text)

@@ -21,6 +21,7 @@ CLIENT_SYSTEM_ID = 255
 CLIENT_COMPONENT_ID = 190
 """MAV_COMP_ID_MISSIONPLANNER: a ground-station component."""
 MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
 REQUEST_RETRY_S = 0.5
 """Resend REQUEST_MESSAGE this often until a heading arrives (UDP may drop it)."""
 
@@ -61,9 +62,14 @@ class _HeadingRequest:
             now = time.monotonic()
             if now >= deadline:
                 raise TimeoutError(self._timeout_message())
-            if self._bridge is not None and now - self._last_request_s >= REQUEST_RETRY_S:
-                self._send_request()
+            if now - self._last_request_s >= REQUEST_RETRY_S:
                 self._last_request_s = now
+                if self._bridge is None:
+                    # A bridge output of the udpin kind only learns where to send from what it
+                    # receives, so announce ourselves as a ground station until it answers.
+                    self._conn.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                else:
+                    self._send_request()
             self._wait(min(deadline - now, 0.05))
 
     def _dispatch(self, msg: Any) -> None:

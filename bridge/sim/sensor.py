@@ -139,7 +139,7 @@ DEFAULT_DEVICE_ERRORS = SensorErrors(
 Noise densities from the MPU-9250 product spec (gyro 0.01 deg/s/sqrt(Hz), accel 300 ug/sqrt(Hz));
 the gyro bias drifts by about 0.06 deg/s over 10 min of warm-up (6 degC at 0.01 deg/s/degC)."""
 
-DEFAULT_SIM_INFO = DeviceInfo(asa=(176, 177, 165))
+DEFAULT_SIM_INFO = DeviceInfo(firmware_version=(0, 1, 0), asa=(176, 177, 165))
 """The simulated device's INFO: an MPU-9250 with typical AK8963 fuse-ROM adjustments, +/-250 deg/s,
 +/-2 g, DLPF 41 Hz, 200 Hz, magnetometer 16-bit continuous 100 Hz."""
 

@@ -1,0 +1,84 @@
+"""The 2015 report's server commands, as a user gives them to a running bridge:
+``reset`` (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1=1) and ``heading [deg]``."""
+
+from __future__ import annotations
+
+import math
+
+from bridge_harness import free_udp_port, simulated_bridge
+
+from bridge.cli import main
+
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+MAV_RESULT_ACCEPTED = 0
+
+
+def test_reset_restarts_the_estimator_and_zeroes_position(tmp_path):
+    # The uncalibrated simulated device's accelerometer errors make the report's double
+    # integration run away within seconds (as the report found): position is far from zero.
+    sim, listener, bridge = simulated_bridge(tmp_path, scenario="smr-straight")
+    try:
+        got = listener.collect(4.0)
+        moved = got.of("LOCAL_POSITION_NED")[-1]
+        assert math.hypot(moved.x, moved.y, moved.z) > 0.3, (moved.x, moved.y, moved.z)
+        listener.conn.mav.command_long_send(
+            1, 1, MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        after = listener.collect(0.6)
+        acks = [
+            a for a in after.of("COMMAND_ACK") if a.command == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+        ]
+        assert acks and acks[0].result == MAV_RESULT_ACCEPTED
+        assert any("Estimator reset" in t for t in after.texts())
+        first = after.of("LOCAL_POSITION_NED")[-1]
+        assert math.hypot(first.x, first.y, first.z) < 0.1 * math.hypot(moved.x, moved.y, moved.z)
+        assert bridge.pipeline.stats.resets == 1
+    finally:
+        bridge.stop()
+        listener.close()
+        sim.stop()
+
+
+def test_heading_command_asks_a_running_bridge(tmp_path, capsys):
+    port = free_udp_port()
+    sim, listener, bridge = simulated_bridge(
+        tmp_path, scenario="still", extra_outputs=(f"udpin:127.0.0.1:{port}",)
+    )
+    try:
+        listener.collect(1.5)
+        assert main(["heading", "--connect", f"udpout:127.0.0.1:{port}"]) == 0
+        rad = float(capsys.readouterr().out)
+        assert main(["heading", "--deg", "--connect", f"udpout:127.0.0.1:{port}"]) == 0
+        deg = float(capsys.readouterr().out)
+        expected = bridge.pipeline.last_estimate.mag_heading_rad
+        assert math.isclose(rad, expected, abs_tol=math.radians(2))
+        assert math.isclose(deg, math.degrees(expected) % 360.0, abs_tol=2.0)
+    finally:
+        bridge.stop()
+        listener.close()
+        sim.stop()
+
+
+def test_heading_without_a_bridge_says_so(capsys):
+    port = free_udp_port()
+    assert main(["heading", "--timeout", "0.5", "--connect", f"udpin:127.0.0.1:{port}"]) == 1
+    assert "no bridge heartbeat" in capsys.readouterr().err
+
+
+def test_text_format_device_is_detected_and_fused(tmp_path):
+    """The report's own firmware speaks text lines; the bridge detects them and fuses them."""
+    sim, listener, bridge = simulated_bridge(tmp_path, scenario="still", fmt="text")
+    try:
+        got = listener.collect(3.0)
+        assert bridge.pipeline.decoder.stats.format == "text"
+        assert bridge.pipeline.decoder.stats.frames_corrupt == 0
+        attitude = got.of("ATTITUDE")
+        assert len(attitude) > 80
+        # The still scenario tilts a few degrees; the text format is at +/-2 g, +/-250 deg/s.
+        assert abs(math.degrees(attitude[-1].roll)) < 10
+        assert abs(math.degrees(attitude[-1].pitch)) < 10
+        assert got.of("RAW_IMU")[-1].temperature == 0  # the text format carries none
+    finally:
+        bridge.stop()
+        listener.close()
+        sim.stop()
