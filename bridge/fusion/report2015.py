@@ -36,9 +36,9 @@ from typing import Literal
 
 import numpy as np
 
-from bridge.fusion.quaternion import from_euler, wrap_angle
 from bridge.fusion.scalar_kalman import AxisKalman
 from bridge.fusion.tilt import magnetic_heading
+from bridge.quaternion import from_euler, wrap_angle
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
 
 Vector = Sequence[float] | np.ndarray

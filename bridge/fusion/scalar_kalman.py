@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from bridge.fusion.quaternion import wrap_angle
+from bridge.quaternion import wrap_angle
 
 
 class AxisKalman:

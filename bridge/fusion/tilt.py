@@ -27,7 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from bridge.fusion.quaternion import wrap_angle
+from bridge.quaternion import wrap_angle
 
 DEFAULT_MU = 0.01
 """The report's mu (eq. 3.2): share of f_x^2 mixed into the roll denominator."""

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bridge import quaternion as qm
 from bridge.sim.earth import GRAVITY_MPS2
 
 
@@ -43,92 +44,6 @@ class TruthState:
     """NED, m/s."""
     acceleration_mps2: np.ndarray
     """NED kinematic acceleration (gravity not included), m/s^2."""
-
-
-# --- quaternion helpers (numpy, (w, x, y, z)) ------------------------------------------------
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b (apply b first, then a, when rotating vectors)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
-def quat_to_rotation_matrix(q: np.ndarray) -> np.ndarray:
-    """The 3x3 matrix R with v_ned = R @ v_body for a unit quaternion body -> NED."""
-    w, x, y, z = (float(c) for c in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def quat_from_rotation_vector(rv: np.ndarray) -> np.ndarray:
-    """exp(rv / 2): the rotation by |rv| rad about rv's direction."""
-    angle = float(np.linalg.norm(rv))
-    if angle < 1e-12:
-        return np.array([1.0, 0.5 * rv[0], 0.5 * rv[1], 0.5 * rv[2]])
-    s = math.sin(0.5 * angle) / angle
-    return np.array([math.cos(0.5 * angle), s * rv[0], s * rv[1], s * rv[2]])
-
-
-def quat_to_rotation_vector(q: np.ndarray) -> np.ndarray:
-    """Inverse of ``quat_from_rotation_vector`` for the shorter of the two rotations q and -q."""
-    if q[0] < 0:
-        q = -q
-    v = np.asarray(q[1:], dtype=float)
-    s = float(np.linalg.norm(v))
-    if s < 1e-12:
-        return 2.0 * v
-    return v * (2.0 * math.atan2(s, float(q[0])) / s)
-
-
-def quat_angle_between(a: np.ndarray, b: np.ndarray) -> float:
-    """The rotation angle (rad, 0..pi) between two attitudes, ignoring the sign ambiguity.
-
-    Computed as 2 atan2(|vec(r)|, |w(r)|) of r = conj(a) * b, which stays accurate for tiny
-    angles (2 acos(|a . b|) loses everything below ~1e-8 rad)."""
-    r = quat_multiply(quat_conjugate(np.asarray(a, float)), np.asarray(b, float))
-    return 2.0 * math.atan2(float(np.linalg.norm(r[1:])), abs(float(r[0])))
-
-
-def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """ZYX Euler angles (yaw, then pitch, then roll) -> quaternion body -> NED."""
-    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
-    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
-    return np.array(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
-    )
-
-
-def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) in rad, ZYX convention; yaw in (-pi, pi]."""
-    w, x, y, z = (float(c) for c in q)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - x * z))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 # --- truth construction ------------------------------------------------------------------------
@@ -156,18 +71,7 @@ def truth_from_euler(
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    chr_, shr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    chp, shp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    chy, shy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    k = quaternion_sign
-    quaternion = np.array(
-        [
-            k * (chr_ * chp * chy + shr * shp * shy),
-            k * (shr * chp * chy - chr_ * shp * shy),
-            k * (chr_ * shp * chy + shr * chp * shy),
-            k * (chr_ * chp * shy - shr * shp * chy),
-        ]
-    )
+    quaternion = quaternion_sign * np.array(qm.from_euler(roll, pitch, yaw))
     omega = np.array(
         [
             droll - dyaw * sp,
@@ -213,13 +117,13 @@ def truth_from_pose(pose: PoseFunction, time_s: float, step_s: float = 1e-3) -> 
     q_plus, p_plus = pose(time_s + h)
     q0 = np.asarray(q0, dtype=float)
     q0 = q0 / np.linalg.norm(q0)
-    delta = quat_multiply(quat_conjugate(np.asarray(q_minus, float)), np.asarray(q_plus, float))
-    omega = quat_to_rotation_vector(delta / np.linalg.norm(delta)) / (2.0 * h)
+    delta = qm.normalize(qm.multiply(qm.conjugate(q_minus), q_plus))
+    omega = np.array(qm.log(delta)) / (2.0 * h)
     p_minus, p0, p_plus = (np.asarray(p, dtype=float) for p in (p_minus, p0, p_plus))
     velocity = (p_plus - p_minus) / (2.0 * h)
     acceleration = (p_plus - 2.0 * p0 + p_minus) / (h * h)
     gravity = np.array([0.0, 0.0, GRAVITY_MPS2])
-    force = quat_to_rotation_matrix(q0).T @ (acceleration - gravity)
+    force = qm.to_matrix(q0).T @ (acceleration - gravity)
     return TruthState(
         time_s=time_s,
         quaternion=q0,

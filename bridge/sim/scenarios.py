@@ -29,7 +29,8 @@ from typing import Protocol
 
 import numpy as np
 
-from bridge.sim.motion import SCurve, TruthState, euler_to_quat, truth_from_euler
+from bridge import quaternion as qm
+from bridge.sim.motion import SCurve, TruthState, truth_from_euler
 
 
 class Scenario(Protocol):
@@ -64,7 +65,7 @@ class StillScenario:
         self._state = truth_from_euler(0.0, self.euler_rad, _ZERO3, _ZERO3, _ZERO3, _ZERO3)
 
     def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        return euler_to_quat(*self.euler_rad), np.zeros(3)
+        return np.array(qm.from_euler(*self.euler_rad)), np.zeros(3)
 
     def truth(self, t_s: float) -> TruthState:
         _check_time(t_s)
@@ -141,7 +142,7 @@ class TumbleScenario:
 
     def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         angles, _ = self._angles(t_s)
-        return euler_to_quat(*angles), np.zeros(3)
+        return np.array(qm.from_euler(*angles)), np.zeros(3)
 
     def truth(self, t_s: float) -> TruthState:
         _check_time(t_s)
@@ -316,7 +317,7 @@ class GroundCourse:
     def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Quaternion and position only; defined for negative t too (the loop extends back)."""
         euler, _, position, _, _, (sign,) = self._state(t_s)
-        return sign * euler_to_quat(*euler), np.array(position)
+        return sign * np.array(qm.from_euler(*euler)), np.array(position)
 
     def truth(self, t_s: float) -> TruthState:
         _check_time(t_s)

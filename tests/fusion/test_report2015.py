@@ -10,12 +10,12 @@ import pytest
 
 from bridge.fusion import create_estimator
 from bridge.fusion.interface import Estimator
-from bridge.fusion.quaternion import angle_between, from_euler, to_euler, wrap_angle
 from bridge.fusion.report2015 import (
     DEFAULT_REPORT2015_SETTINGS,
     Report2015Estimator,
     Report2015Settings,
 )
+from bridge.quaternion import angle_between, from_euler, to_euler, wrap_angle
 from bridge.records import Estimate
 
 G = 9.80665

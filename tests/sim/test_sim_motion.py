@@ -1,4 +1,6 @@
-"""Motion helpers: quaternion conventions, the analytic truth against the numeric one, S-curves."""
+"""Motion helpers: the analytic truth against the numeric one, S-curves.
+
+The quaternion conventions the simulator builds on are checked in tests/test_quaternion.py."""
 
 from __future__ import annotations
 
@@ -7,72 +9,9 @@ import math
 import numpy as np
 import pytest
 
+from bridge import quaternion as qm
 from bridge.sim.earth import GRAVITY_MPS2
-from bridge.sim.motion import (
-    SCurve,
-    euler_to_quat,
-    quat_angle_between,
-    quat_conjugate,
-    quat_from_rotation_vector,
-    quat_multiply,
-    quat_to_euler,
-    quat_to_rotation_matrix,
-    quat_to_rotation_vector,
-    truth_from_euler,
-    truth_from_pose,
-)
-
-
-def _rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def _ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def _rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def test_euler_quaternion_matches_the_product_of_axis_rotations() -> None:
-    rng = np.random.default_rng(3)
-    for _ in range(50):
-        roll, pitch, yaw = rng.uniform(-3, 3, size=3)
-        expected = _rz(yaw) @ _ry(pitch) @ _rx(roll)
-        q = euler_to_quat(roll, pitch, yaw)
-        assert np.linalg.norm(q) == pytest.approx(1.0)
-        np.testing.assert_allclose(quat_to_rotation_matrix(q), expected, atol=1e-12)
-
-
-def test_quat_to_euler_round_trips_away_from_gimbal_lock() -> None:
-    rng = np.random.default_rng(4)
-    for _ in range(50):
-        angles = (rng.uniform(-3.1, 3.1), rng.uniform(-1.5, 1.5), rng.uniform(-3.1, 3.1))
-        np.testing.assert_allclose(quat_to_euler(euler_to_quat(*angles)), angles, atol=1e-9)
-
-
-def test_quaternion_product_composes_rotations() -> None:
-    a = euler_to_quat(0.3, -0.2, 1.1)
-    b = euler_to_quat(-1.0, 0.4, 0.2)
-    np.testing.assert_allclose(
-        quat_to_rotation_matrix(quat_multiply(a, b)),
-        quat_to_rotation_matrix(a) @ quat_to_rotation_matrix(b),
-        atol=1e-12,
-    )
-    np.testing.assert_allclose(quat_multiply(a, quat_conjugate(a)), [1, 0, 0, 0], atol=1e-12)
-
-
-def test_rotation_vector_round_trip_and_angle() -> None:
-    rv = np.array([0.4, -1.2, 0.7])
-    q = quat_from_rotation_vector(rv)
-    np.testing.assert_allclose(quat_to_rotation_vector(q), rv, atol=1e-12)
-    np.testing.assert_allclose(quat_to_rotation_vector(-q), rv, atol=1e-12)
-    assert quat_angle_between(q, np.array([1.0, 0, 0, 0])) == pytest.approx(np.linalg.norm(rv))
-    assert quat_angle_between(q, -q) == pytest.approx(0.0, abs=1e-7)
+from bridge.sim.motion import SCurve, truth_from_euler, truth_from_pose
 
 
 def test_level_and_still_reads_minus_g_on_z() -> None:
@@ -101,7 +40,7 @@ def test_analytic_truth_matches_finite_differences_of_the_pose() -> None:
         )
 
     def pose(t: float) -> tuple[np.ndarray, np.ndarray]:
-        return euler_to_quat(*angles(t)[0]), np.array(position(t)[0])
+        return np.array(qm.from_euler(*angles(t)[0])), np.array(position(t)[0])
 
     for t in np.linspace(0.0, 12.0, 25):
         e, de = angles(t)

@@ -8,14 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from bridge import quaternion as qm
 from bridge.sim.earth import GRAVITY_MPS2
-from bridge.sim.motion import (
-    TruthState,
-    quat_angle_between,
-    quat_multiply,
-    quat_to_euler,
-    truth_from_pose,
-)
+from bridge.sim.motion import TruthState, truth_from_pose
 from bridge.sim.scenarios import SCENARIOS, GroundCourse, Leg, create_scenario
 
 
@@ -24,7 +19,7 @@ def _rk4_attitude(scenario, t0: float, t1: float, rate_hz: float) -> tuple[np.nd
     t + h; returns (integrated, truth) quaternions at t1."""
 
     def deriv(q: np.ndarray, w: np.ndarray) -> np.ndarray:
-        return 0.5 * quat_multiply(q, np.array([0.0, w[0], w[1], w[2]]))
+        return 0.5 * np.array(qm.multiply(q, (0.0, w[0], w[1], w[2])))
 
     h = 1.0 / rate_hz
     steps = round((t1 - t0) * rate_hz)
@@ -66,7 +61,7 @@ def _integrate_position(scenario, t0: float, t1: float, rate_hz: float) -> Truth
 def test_tumble_angular_velocity_integrates_to_the_truth_quaternion() -> None:
     tumble = create_scenario("tumble", seed=7)
     integrated, truth = _rk4_attitude(tumble, 3.0, 23.0, 1000.0)
-    error_deg = math.degrees(quat_angle_between(integrated, truth))
+    error_deg = math.degrees(qm.angle_between(integrated, truth))
     assert error_deg < 0.001  # far under the 0.05 deg requirement
 
 
@@ -77,7 +72,7 @@ def test_course_truth_is_self_consistent_over_a_whole_repetition(name: str) -> N
     assert isinstance(course, GroundCourse)
     t0, t1 = 2.0, course.period_s + 2.5
     integrated, truth = _rk4_attitude(course, t0, t1, 200.0)
-    assert math.degrees(quat_angle_between(integrated, truth)) < 0.001
+    assert math.degrees(qm.angle_between(integrated, truth)) < 0.001
     assert np.dot(integrated, truth) > 0  # sign continuous across the seam too
     end = _integrate_position(course, t0, t1, 200.0)
     final = course.truth(t1)
@@ -92,7 +87,7 @@ def test_analytic_truth_matches_numeric_derivatives_of_the_pose(name: str) -> No
     for t in rng.uniform(0.01, 200.0, size=60):
         a = scenario.truth(t)
         n = truth_from_pose(scenario.pose, t)  # type: ignore[attr-defined]
-        assert quat_angle_between(a.quaternion, n.quaternion) < 1e-9
+        assert qm.angle_between(a.quaternion, n.quaternion) < 1e-9
         np.testing.assert_allclose(a.angular_velocity_rads, n.angular_velocity_rads, atol=1e-5)
         np.testing.assert_allclose(a.position_m, n.position_m, atol=1e-12)
         np.testing.assert_allclose(a.velocity_mps, n.velocity_mps, atol=1e-5)
@@ -109,7 +104,7 @@ def test_still_has_zero_rates_and_g_specific_force() -> None:
         np.testing.assert_array_equal(truth.velocity_mps, np.zeros(3))
         np.testing.assert_array_equal(truth.acceleration_mps2, np.zeros(3))
         assert np.linalg.norm(truth.specific_force_mps2) == pytest.approx(GRAVITY_MPS2, abs=1e-12)
-    roll, pitch, yaw = (math.degrees(a) for a in quat_to_euler(still.truth(0).quaternion))
+    roll, pitch, yaw = (math.degrees(a) for a in qm.to_euler(still.truth(0).quaternion))
     assert 1 < abs(roll) < 6 and 1 < abs(pitch) < 6 and abs(yaw) > 10
 
 
@@ -127,7 +122,7 @@ def test_tumble_is_smooth_fast_enough_and_covers_most_attitudes() -> None:
     # Smooth: the rates change by at most a few deg/s between 20 ms samples.
     assert np.degrees(np.abs(np.diff(w, axis=0)).max()) < 10.0
     # Pitch stays clear of gimbal lock, so Euler-angle filters can follow it.
-    pitch_deg = [abs(math.degrees(quat_to_euler(s.quaternion)[1])) for s in states]
+    pitch_deg = [abs(math.degrees(qm.to_euler(s.quaternion)[1])) for s in states]
     assert 40.0 < max(pitch_deg) < 65.0
     # Gravity direction in body axes visits the 24 directions of a cube's faces, edges and
     # corners that are not straight along the nose (pitch +/-90 deg).
@@ -157,13 +152,13 @@ def test_scenarios_are_reproducible_and_seeded() -> None:
         np.testing.assert_array_equal(a.specific_force_mps2, b.specific_force_mps2)
     a = create_scenario("tumble", seed=3).truth(17.3)
     b = create_scenario("tumble", seed=4).truth(17.3)
-    assert quat_angle_between(a.quaternion, b.quaternion) > 1e-3
+    assert qm.angle_between(a.quaternion, b.quaternion) > 1e-3
 
 
 def _still_yaws_deg(course: GroundCourse) -> list[float]:
     """Heading in the middle of every still leg of one repetition."""
     return [
-        math.degrees(quat_to_euler(course.truth(start + duration / 2).quaternion)[2])
+        math.degrees(qm.to_euler(course.truth(start + duration / 2).quaternion)[2])
         for kind, start, duration in course.legs
         if kind == "still"
     ]
@@ -238,7 +233,7 @@ def test_course_acceleration_has_no_jumps(name: str) -> None:
     assert np.abs(yaw_accel).max() == pytest.approx(1.5 * math.radians(60) / 0.75, rel=1e-2)
     assert np.abs(np.diff(yaw_accel)).max() < 0.03
     # Level: roll and pitch stay within the tiny vibration; none at all while standing still.
-    euler = np.degrees([quat_to_euler(s.quaternion)[:2] for s in states])
+    euler = np.degrees([qm.to_euler(s.quaternion)[:2] for s in states])
     assert np.abs(euler).max() < 0.2
     still = np.array(
         [np.linalg.norm(s.velocity_mps) == 0 and s.angular_velocity_rads[2] == 0 for s in states]

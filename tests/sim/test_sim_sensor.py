@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from bridge import mpu9250
+from bridge import quaternion as qm
 from bridge.records import DeviceInfo, MagStatus, RawSample
 from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
 from bridge.sim.earth import DEFAULT_FIELD, GRAVITY_MPS2, MagneticField
-from bridge.sim.motion import TruthState, quat_to_rotation_matrix
+from bridge.sim.motion import TruthState
 from bridge.sim.scenarios import create_scenario
 from bridge.sim.sensor import (
     DEFAULT_DEVICE_ERRORS,
@@ -80,7 +81,7 @@ def test_perfect_device_inverts_exactly(scenario: str, orientation: str, fs: int
         raw = model.sample(truth, 0.005, mag_due=True)
         assert raw.mag_status == MagStatus.NEW
         gyro, accel, mag, temperature = _to_si(raw, info, orientation)
-        mag_truth = quat_to_rotation_matrix(truth.quaternion).T @ field
+        mag_truth = qm.to_matrix(truth.quaternion).T @ field
         assert np.abs(gyro - truth.angular_velocity_rads).max() <= gyro_lsb, i
         assert np.abs(accel - truth.specific_force_mps2).max() <= accel_lsb, i
         assert np.abs(mag - mag_truth).max() <= mag_lsb, i
@@ -108,7 +109,7 @@ def test_errors_follow_the_documented_chain() -> None:
         gyro = (1 + np.array(errors.gyro_scale_error)) * (r.T @ truth.angular_velocity_rads) + bias
         accel = (1 + np.array(errors.accel_scale_error)) * (r.T @ truth.specific_force_mps2)
         accel += np.array(errors.accel_offset_mps2)
-        m_imu = r.T @ quat_to_rotation_matrix(truth.quaternion).T @ DEFAULT_FIELD.ned_ut()
+        m_imu = r.T @ qm.to_matrix(truth.quaternion).T @ DEFAULT_FIELD.ned_ut()
         m_imu = soft @ m_imu + np.array(errors.mag_hard_iron_ut)
         m_ak = np.array(mpu9250.accel_to_mag_axes(*m_imu))
         expected = np.concatenate(

@@ -1,4 +1,7 @@
-"""Quaternion and angle helpers in plain floats, for estimators that run once per sample.
+"""Quaternion and angle helpers in plain floats: the one quaternion module of the bridge.
+
+The simulator, the estimators, the tests and the benchmarks all use it, so every stage agrees on
+the conventions below.
 
 Conventions (as everywhere in the bridge):
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bridge.fusion import quaternion as qm
+from bridge import quaternion as qm
 from bridge.rotations import rotation_matrix
 
 HALF = math.sqrt(0.5)
