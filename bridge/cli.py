@@ -171,6 +171,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="where to reach the bridge (default udpin:127.0.0.1:14550)",
     )
     heading.add_argument("--timeout", type=_positive_float, default=5.0, help="seconds to wait")
+
+    tui = sub.add_parser(
+        "tui",
+        help="live terminal monitor of a running bridge",
+        description="A terminal UI that shows what a running bridge publishes (attitude, IMU, "
+        "health, message rates, STATUSTEXT) and can reset its estimator. It is a MAVLink client "
+        "like any ground station.",
+        epilog=HEADING_EPILOG.replace("imu-bridge heading", "imu-bridge tui"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    tui.add_argument(
+        "--connect",
+        default="udpin:127.0.0.1:14550",
+        metavar="URL",
+        help="where to reach the bridge (default udpin:127.0.0.1:14550)",
+    )
     return parser
 
 
@@ -182,6 +198,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     if args.command == "run":
         return cmd_run(args)
+    if args.command == "tui":
+        return cmd_tui(args)
     return cmd_heading(args)
 
 
@@ -350,6 +368,18 @@ def cmd_heading(args: argparse.Namespace) -> int:
         print(f"{math.degrees(heading) % 360.0:.1f}")
     else:
         print(f"{heading:.4f}")
+    return 0
+
+
+def cmd_tui(args: argparse.Namespace) -> int:
+    from bridge.mavlink.endpoint import EndpointError
+    from tui.app import run_monitor
+
+    try:
+        run_monitor(args.connect)
+    except EndpointError as exc:
+        print(f"imu-bridge: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     return 0
 
 

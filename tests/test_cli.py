@@ -127,3 +127,11 @@ def test_record_then_replay_a_capture(tmp_path, capsys):
         assert got.of("SYS_STATUS")[-1].errors_comm == 0
     finally:
         listener.close()
+
+
+def test_tui_with_a_busy_port_says_so(capsys):
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", port))
+        assert main(["tui", "--connect", f"udpin:127.0.0.1:{port}"]) == 1
+    assert str(port) in capsys.readouterr().err

@@ -1,0 +1,60 @@
+"""The terminal UI application: ``imu-bridge tui`` runs ``run_monitor``.
+
+The app owns nothing but the screens; the MAVLink link is a ``tui.client.MavlinkClient``, made
+here from a connection string or handed in (tests, a caller that wants to keep the link).
+Further screens (calibration walkthroughs) are pushed on top of the monitor.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from textual.app import App
+from textual.binding import Binding, BindingType
+
+from tui.client import DEFAULT_URL, SEVERITY_ERROR, EndpointError, MavlinkClient
+from tui.screens.monitor import MonitorScreen
+
+__all__ = ["MonitorApp", "run_monitor"]
+
+
+class MonitorApp(App[None]):
+    """The monitor as an app. With no ``client`` one is made for ``url`` and closed on exit;
+    a given client is started if needed and left open for its owner to close."""
+
+    TITLE = "imu-bridge monitor"
+    ENABLE_COMMAND_PALETTE = False
+    BINDINGS: ClassVar[list[BindingType]] = [Binding("q", "quit", "Quit")]
+
+    def __init__(self, url: str = DEFAULT_URL, client: MavlinkClient | None = None):
+        super().__init__()
+        if client is not None and client.url != url:
+            raise ValueError(
+                f"MonitorApp was given url {url!r} but a client for {client.url!r}: pass the "
+                "client's own url (or no client)"
+            )
+        self.url = url
+        self.client = client if client is not None else MavlinkClient(url)
+        self._owns_client = client is None
+
+    def on_mount(self) -> None:
+        if not self.client.running:
+            try:
+                self.client.start()
+            except EndpointError as exc:  # shown on the screen: the link panel says "not open"
+                self.client.note(SEVERITY_ERROR, f"cannot open {self.url}: {exc}")
+        self.push_screen(MonitorScreen(self.client))
+
+    def on_unmount(self) -> None:
+        if self._owns_client:
+            self.client.close()
+
+
+def run_monitor(url: str = DEFAULT_URL) -> None:
+    """Run the live monitor on ``url`` until the user presses q.
+
+    The connection is opened before the terminal switches to full screen, so a bad connection
+    string or a busy port raises ``bridge.mavlink.EndpointError`` with a readable message.
+    """
+    with MavlinkClient(url) as client:
+        MonitorApp(url, client).run()

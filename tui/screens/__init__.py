@@ -1,0 +1,1 @@
+"""Screens of the terminal UI: the live monitor now, calibration walkthroughs later."""

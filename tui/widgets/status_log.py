@@ -1,0 +1,67 @@
+"""The log of STATUSTEXT lines and the monitor's own notes, coloured by MAV_SEVERITY."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+from rich.text import Text
+from textual.widgets import RichLog
+
+from tui.client import LogEntry, severity_name
+from tui.widgets.format import severity_style
+
+ORIGIN_MARKS = {"vehicle": "bridge ", "monitor": "monitor"}
+MAX_LINES = 1000
+"""Lines kept on screen (older ones scroll away for good)."""
+MIN_WIDTH = 20
+"""RichLog renders at least this wide; its default (78) is wider than the panel and crops."""
+
+
+def log_line(entry: LogEntry) -> Text:
+    """One log line: local time, severity, origin, then the text in the severity's colour."""
+    clock = time.strftime("%H:%M:%S", time.localtime(entry.wall_time))
+    origin = ORIGIN_MARKS.get(entry.origin, entry.origin)
+    line = Text()
+    line.append(f"{clock} {severity_name(entry.severity):<9} {origin} ", style="dim")
+    line.append(entry.text, style=severity_style(entry.severity))
+    return line
+
+
+class StatusLog(RichLog):
+    """Appends ``LogEntry``s as they come; ``add`` skips entries it has shown already."""
+
+    DEFAULT_CSS = """
+    StatusLog {
+        border: round $primary;
+        height: 1fr;
+    }
+    """
+
+    def __init__(self, *, id: str | None = None, classes: str | None = None):
+        super().__init__(
+            id=id,
+            classes=classes,
+            max_lines=MAX_LINES,
+            min_width=MIN_WIDTH,
+            wrap=True,
+            markup=False,
+            highlight=False,
+        )
+        self.border_title = "log (STATUSTEXT and monitor notes)"
+        self.next_index = 0
+        """Index of the next entry to show (``MavlinkClient.log_since`` pages on it)."""
+        self.entries: deque[LogEntry] = deque(maxlen=MAX_LINES)
+
+    def add(self, entries: list[LogEntry]) -> None:
+        for entry in entries:
+            if entry.index < self.next_index:
+                continue
+            self.write(log_line(entry))
+            self.entries.append(entry)
+            self.next_index = entry.index + 1
+
+    @property
+    def text(self) -> str:
+        """The rendered lines as plain text (wrapped as on screen)."""
+        return "\n".join(strip.text for strip in self.lines)
