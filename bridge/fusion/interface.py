@@ -66,10 +66,11 @@ class Estimator(Protocol):
 
 ESTIMATORS: dict[str, str] = {
     "report2015": "bridge.fusion.report2015:Report2015Estimator",
+    "ekf": "bridge.fusion.ekf:EkfEstimator",
 }
 """Estimator name -> "module:class". Each class takes ``rate_hz`` and keyword settings."""
 
-DEFAULT_ESTIMATOR = "report2015"
+DEFAULT_ESTIMATOR = "ekf"
 
 
 def estimator_names() -> list[str]:

@@ -1,0 +1,752 @@
+"""``ekf``: a multiplicative (error-state) extended Kalman filter for attitude, gyro bias,
+velocity and position -- the estimator the 2015 report's title promised.
+
+State
+    nominal: attitude quaternion q (body FRD -> NED), gyro bias b (rad/s, body), NED velocity v
+    and position p; error state: a small rotation ``dtheta`` in the *earth* frame
+    (q_true = exp(dtheta) * q) and ``db``; covariance P (6x6) for (dtheta, db), and a 2x2
+    position/velocity covariance shared by the three NED axes.
+
+Prediction, every sample
+    q <- q * exp((gyro - b) dt) with the sample's own dt (firmware timestamps), v and p from the
+    specific force rotated into NED plus gravity. With an earth-frame attitude error the error
+    dynamics are dtheta' = -R db, so the transition over an interval is [[I, -int R dt], [0, I]]:
+    the integral is accumulated per sample (9 additions) and the covariance is propagated only at
+    correction time. That keeps the per-sample cost to a few microseconds in pure Python.
+
+Corrections, at ``correction_rate_hz`` (about 50 Hz)
+    - gravity: the specific force rotated into the earth frame and low-pass filtered there
+      (``accel_tau_s``). Linear accelerations average out in the earth frame (velocity stays
+      bounded) while gravity stays; after every correction the filter state is rotated with the
+      attitude, so it never lags the estimate. The innovation is the horizontal part of the
+      filtered direction against straight up. Its noise grows with |a| departing from g and with
+      implausible innovations (robust down-weighting), so tapping, vibration and linear
+      acceleration are trusted less.
+    - magnetometer: the field rotated into the earth frame gives a heading innovation only; the
+      gain rows of the tilt errors are zeroed, so the compass never tilts the estimate. The field's
+      norm and dip angle are checked against references learned online; a disturbed field is
+      rejected, a disturbance that stays steady for ``mag_new_reference_s`` becomes the new
+      reference, and after a disturbance the heading is pulled back at a faster rate for a while.
+    - rest: when gyro and accelerometer have been steady for ``rest_min_s``, the mean gyro reading
+      is a direct measurement of the bias (sharpening it fast), and the velocity is zero (ZUPT),
+      which bounds position whenever the device stops. The bias is also learned without a
+      magnetometer: from rest and from the gravity corrections through the P correlations.
+
+All parameters live in ``EkfSettings`` (units in the names); ``DEFAULT_EKF_SETTINGS`` is the one
+set used everywhere, tuned once on the BROAD trials for all of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge import quaternion as Q
+from bridge.fusion.tilt import magnetic_heading
+from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
+
+
+_DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class EkfSettings:
+    """Parameters of the ``ekf`` estimator (all SI; angles in rad)."""
+
+    gyro_noise_rads_per_sqrt_hz: float = 0.001
+    """Gyro white noise density driving the attitude covariance (includes unmodelled errors)."""
+    gyro_bias_walk_rads_per_sqrt_s: float = 2e-5
+    """Gyro bias random walk."""
+    initial_bias_std_rads: float = 1.0 * _DEG
+    """Uncertainty of the gyro bias at start (uncalibrated MEMS gyros: about 1 deg/s)."""
+    initial_tilt_std_rad: float = 2.0 * _DEG
+    initial_heading_std_rad: float = 10.0 * _DEG
+    correction_rate_hz: float = 25.0
+    """How often the corrections run; prediction runs at every sample."""
+
+    accel_tau_s: float = 2.5
+    """Time constant of the earth-frame low-pass of the specific force used as gravity."""
+    accel_noise_rad: float = 0.003
+    """Noise of the filtered gravity direction as a measurement of tilt."""
+    accel_norm_weight: float = 0.0
+    """Noise inflation per relative departure of |a| from g: sigma *= 1 + w * | |a|/g - 1 |."""
+    accel_corrects_heading: bool = False
+    """Let the gravity update correct heading through the covariance correlations."""
+    accel_reset_s: float = 2.0
+    """Gravity innovations implausible for this long widen the tilt uncertainty instead."""
+    accel_gate: float = 9.0
+    """Mahalanobis distance squared above which the gravity innovation is down-weighted."""
+
+    mag_noise_rad: float = 0.1
+    """Noise of the compass heading innovation."""
+    mag_norm_tolerance: float = 0.1
+    """A field whose norm departs from the reference by more than this fraction is disturbed."""
+    mag_dip_tolerance_rad: float = 10.0 * _DEG
+    """A field whose dip angle departs from the reference by more than this is disturbed."""
+    mag_reference_settle_s: float = 5.0
+    """For this long after start, the field references follow the field with a 1 s time
+    constant and nothing counts as disturbed (the start-up tilt may still be settling)."""
+    mag_reference_tau_s: float = 30.0
+    """Time constant with which the field references follow an undisturbed field."""
+    mag_new_reference_s: float = 20.0
+    """A disturbance that stays steady this long while the device turns is taken as the new
+    normal field (a field that keeps its norm and dip while turning is not a magnet that moves
+    with the device)."""
+    mag_new_reference_min_rate_rads: float = 20.0 * _DEG
+    """Only time spent turning faster than this counts towards a new reference."""
+    mag_min_undisturbed_s: float = 0.5
+    """After a disturbance, the field must look normal this long before it is used again."""
+    mag_recovery_s: float = 10.0
+    """After a disturbance, the compass noise is reduced for this long to pull heading back."""
+    mag_recovery_factor: float = 0.3
+    """Compass noise factor during recovery."""
+    mag_corrects_bias: bool = True
+    """Let heading innovations correct the gyro bias (its vertical part is observable only so)."""
+    mag_gate: float = 16.0
+    """Heading innovations beyond this Mahalanobis distance squared are rejected."""
+    mag_gate_agreement_rad: float = 5.0 * _DEG
+    mag_gate_reset_s: float = 10.0
+    """Rejected heading innovations that agree within ``mag_gate_agreement_rad`` for this long
+    mean the heading is off, not the field: the heading is re-anchored to the compass."""
+    declination_rad: float = 0.0
+    """Magnetic declination, east positive: yaw is from true north."""
+
+    rest_gyro_threshold_rads: float = 2.0 * _DEG
+    rest_accel_threshold_mps2: float = 0.5
+    rest_min_s: float = 1.5
+    rest_filter_tau_s: float = 0.5
+    rest_bias_noise_rads: float = 0.02 * _DEG
+    """Noise of the mean gyro reading at rest as a measurement of the bias."""
+
+    accel_noise_mps2_per_sqrt_hz: float = 0.05
+    """Drives the velocity/position covariance (accelerometer and tilt errors)."""
+    zupt_noise_mps: float = 0.005
+    """Noise of the zero-velocity measurement at rest."""
+
+
+DEFAULT_EKF_SETTINGS = EkfSettings()
+
+
+def _floats3(v: object, label: str) -> list[float]:
+    out = v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]  # type: ignore[union-attr]
+    if len(out) != 3:
+        raise ValueError(f"{label} must have 3 components (x, y, z), got {len(out)}")
+    return out
+
+
+class EkfEstimator:
+    """See the module docstring. Implements ``bridge.fusion.interface.Estimator``."""
+
+    name = "ekf"
+
+    def __init__(
+        self, rate_hz: float = 200.0, settings: EkfSettings = DEFAULT_EKF_SETTINGS, **overrides
+    ) -> None:
+        if overrides:
+            known = {f.name for f in dataclasses.fields(EkfSettings)}
+            unknown = sorted(set(overrides) - known)
+            if unknown:
+                raise ValueError(
+                    f"unknown ekf settings {unknown}; expected some of: {', '.join(sorted(known))}"
+                )
+            settings = dataclasses.replace(settings, **overrides)
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.settings = settings
+        self._nominal_dt = 1.0 / rate_hz
+        self.counters = {
+            "rejected_samples": 0,
+            "bad_dt": 0,
+            "mag_rejected": 0,
+            "accel_downweighted": 0,
+            "tilt_resets": 0,
+        }
+        # Constants of the correction step, built once.
+        self._eye6 = np.eye(6)
+        self._phi = np.eye(6)
+        self._q_rate = np.diag(
+            [settings.gyro_noise_rads_per_sqrt_hz**2] * 3
+            + [settings.gyro_bias_walk_rads_per_sqrt_s**2] * 3
+        )
+        self._rest_r = np.eye(3) * settings.rest_bias_noise_rads**2
+        self.reset()
+
+    # ------------------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        s = self.settings
+        self._initialised = False
+        self._heading_initialised = False
+        self._q = (1.0, 0.0, 0.0, 0.0)
+        self._r = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        self._b = [0.0, 0.0, 0.0]
+        self._rates = (0.0, 0.0, 0.0)
+        self._v = [0.0, 0.0, 0.0]
+        self._p = [0.0, 0.0, 0.0]
+        self._P = np.zeros((6, 6))
+        b0 = s.initial_bias_std_rads**2
+        self._P[3:, 3:] = np.eye(3) * b0
+        # Position/velocity covariance, the same for each NED axis: (pp, pv, vv).
+        self._pv_cov = [0.0, 0.0, 0.0]
+        self._a_lpf: tuple[float, float, float] = (0.0, 0.0, -STANDARD_GRAVITY_MPS2)
+        self._lp_s1: list[float] | None = None
+        self._lp_s2: list[float] | None = None
+        self._lp_t = math.nan
+        self._lp_coef = (1.0, 0.0, 0.0, 0.0, 0.0)
+        # Accumulators between corrections.
+        self._acc_c = [0.0] * 9  # integral of R dt
+        self._acc_t = 0.0
+        self._acc_n = 0
+        self._acc_a = [0.0, 0.0, 0.0]  # sum of R f
+        self._acc_g = [0.0, 0.0, 0.0]  # sum of body gyro
+        self._acc_m = [0.0, 0.0, 0.0]  # sum of R m
+        self._acc_nm = 0
+        self._acc_norm_dev = 0.0  # sum of | |f| - g |
+        # Rest detection.
+        self._gyro_lp = [0.0, 0.0, 0.0]
+        self._accel_lp = [0.0, 0.0, 0.0]
+        self._rest_time = 0.0
+        self._still_since_start = True
+        self._at_rest = False
+        # Magnetometer references and disturbance state.
+        self._mag_norm_ref = math.nan
+        self._mag_dip_ref = math.nan
+        self._mag_ref_age = 0.0
+        self._accel_gated_s = 0.0
+        self._mag_disturbed_time = 0.0
+        self._mag_undisturbed_time = 0.0
+        self._mag_gated_since: tuple[float, float] | None = None
+        self._mag_candidate: tuple[float, float] | None = None
+        self._mag_recovery_left = 0.0
+        self._mag_disturbed = False
+        self._last_mag: list[float] | None = None
+        self._last_accel = [0.0, 0.0, -STANDARD_GRAVITY_MPS2]
+        self._use_mag_seen = False
+
+    # ------------------------------------------------------------------------ per sample
+
+    def update(self, gyro: object, accel: object, mag: object | None, dt: float) -> None:
+        """One sample: gyro rad/s, accel m/s^2 (specific force), mag any unit or None (all body
+        FRD), dt in s since the previous sample."""
+        if (
+            type(gyro) is np.ndarray
+            and type(accel) is np.ndarray
+            and gyro.shape == (3,) == accel.shape
+        ):
+            gx, gy, gz = gyro.tolist()
+            ax, ay, az = accel.tolist()
+        else:
+            gx, gy, gz = _floats3(gyro, "gyro")
+            ax, ay, az = _floats3(accel, "accel")
+        if not math.isfinite(gx + gy + gz + ax + ay + az):
+            self.counters["rejected_samples"] += 1
+            return
+        if not (0.0 < dt < 1.0):
+            self.counters["bad_dt"] += 1
+            dt = self._nominal_dt
+        m = None
+        if mag is not None:
+            m = (
+                mag.tolist()
+                if type(mag) is np.ndarray and mag.shape == (3,)
+                else _floats3(mag, "mag")
+            )
+            if not math.isfinite(m[0] + m[1] + m[2]) or (m[0] == m[1] == m[2] == 0.0):
+                m = None
+            else:
+                self._last_mag = m
+                self._use_mag_seen = True
+        self._last_accel = [ax, ay, az]
+        if not self._initialised:
+            self._initialise(ax, ay, az, m)
+            return
+
+        # Attitude: q <- q * exp(w dt / 2) with the bias removed.
+        b = self._b
+        wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        self._rates = (wx, wy, wz)
+        hx, hy, hz = 0.5 * wx * dt, 0.5 * wy * dt, 0.5 * wz * dt
+        n2 = hx * hx + hy * hy + hz * hz
+        if n2 < 1e-10:
+            c = 1.0 - 0.5 * n2
+            s = 1.0 - n2 / 6.0
+        else:
+            n = math.sqrt(n2)
+            c = math.cos(n)
+            s = math.sin(n) / n
+        dx, dy, dz = s * hx, s * hy, s * hz
+        qw, qx, qy, qz = self._q
+        nw = qw * c - qx * dx - qy * dy - qz * dz
+        nx = qw * dx + qx * c + qy * dz - qz * dy
+        ny = qw * dy - qx * dz + qy * c + qz * dx
+        nz = qw * dz + qx * dy - qy * dx + qz * c
+        k = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        qw, qx, qy, qz = nw * k, nx * k, ny * k, nz * k
+        self._q = (qw, qx, qy, qz)
+        # Rotation matrix body -> NED.
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx_, wy_, wz_ = qw * qx, qw * qy, qw * qz
+        r00, r01, r02 = 1 - 2 * (yy + zz), 2 * (xy - wz_), 2 * (xz + wy_)
+        r10, r11, r12 = 2 * (xy + wz_), 1 - 2 * (xx + zz), 2 * (yz - wx_)
+        r20, r21, r22 = 2 * (xz - wy_), 2 * (yz + wx_), 1 - 2 * (xx + yy)
+        self._r = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
+        cacc = self._acc_c
+        cacc[0] += r00 * dt
+        cacc[1] += r01 * dt
+        cacc[2] += r02 * dt
+        cacc[3] += r10 * dt
+        cacc[4] += r11 * dt
+        cacc[5] += r12 * dt
+        cacc[6] += r20 * dt
+        cacc[7] += r21 * dt
+        cacc[8] += r22 * dt
+
+        # Specific force in NED; velocity and position.
+        fn = r00 * ax + r01 * ay + r02 * az
+        fe = r10 * ax + r11 * ay + r12 * az
+        fd = r20 * ax + r21 * ay + r22 * az
+        self._detect_rest(gx, gy, gz, ax, ay, az, fn, fe, fd + STANDARD_GRAVITY_MPS2, dt)
+        acc_a = self._acc_a
+        acc_a[0] += fn
+        acc_a[1] += fe
+        acc_a[2] += fd
+        acc_g = self._acc_g
+        acc_g[0] += gx
+        acc_g[1] += gy
+        acc_g[2] += gz
+        self._acc_norm_dev += abs(math.sqrt(ax * ax + ay * ay + az * az) - STANDARD_GRAVITY_MPS2)
+        v, p = self._v, self._p
+        v[0] += fn * dt
+        v[1] += fe * dt
+        v[2] += (fd + STANDARD_GRAVITY_MPS2) * dt
+        p[0] += v[0] * dt
+        p[1] += v[1] * dt
+        p[2] += v[2] * dt
+
+        if m is not None:
+            mx, my, mz = m
+            acc_m = self._acc_m
+            acc_m[0] += r00 * mx + r01 * my + r02 * mz
+            acc_m[1] += r10 * mx + r11 * my + r12 * mz
+            acc_m[2] += r20 * mx + r21 * my + r22 * mz
+            self._acc_nm += 1
+
+        self._acc_t += dt
+        self._acc_n += 1
+        if self._acc_t * self.settings.correction_rate_hz >= 1.0:
+            self._correct()
+
+    def _initialise(self, ax: float, ay: float, az: float, m: list[float] | None) -> None:
+        s = self.settings
+        roll = math.atan2(-ay, -az)
+        pitch = math.atan2(ax, math.sqrt(ay * ay + az * az))
+        yaw = 0.0
+        heading_std = 1e-6  # without a compass the start heading is the reference
+        if m is not None:
+            h = magnetic_heading(m, (ax, ay, az))
+            if h == h:
+                yaw = Q.wrap_angle(h + s.declination_rad)
+                heading_std = s.initial_heading_std_rad
+                self._heading_initialised = True
+        self._q = Q.from_euler(roll, pitch, yaw)
+        r = Q.to_matrix(self._q)
+        self._r = tuple(r.ravel().tolist())
+        self._P[:3, :3] = np.diag(
+            [s.initial_tilt_std_rad**2, s.initial_tilt_std_rad**2, heading_std**2]
+        )
+        self._initialised = True
+
+    def _detect_rest(
+        self,
+        gx: float,
+        gy: float,
+        gz: float,
+        ax: float,
+        ay: float,
+        az: float,
+        ln: float,
+        le: float,
+        ld: float,
+        dt: float,
+    ) -> None:
+        """Rest: low-passed gyro small, accelerometer steady, and no linear acceleration
+        (``ln, le, ld``: specific force in NED plus gravity). A steady push looks steady to the
+        accelerometer alone; the linear acceleration tells it apart. Constant velocity cannot be
+        told from rest by an IMU: it is taken as rest after ``rest_min_s``."""
+        s = self.settings
+        a = dt / (s.rest_filter_tau_s + dt)
+        g, f = self._gyro_lp, self._accel_lp
+        g[0] += a * (gx - g[0])
+        g[1] += a * (gy - g[1])
+        g[2] += a * (gz - g[2])
+        if self._rest_time == 0.0 and self._still_since_start and f == [0.0, 0.0, 0.0]:
+            f[0], f[1], f[2] = ax, ay, az
+        f[0] += a * (ax - f[0])
+        f[1] += a * (ay - f[1])
+        f[2] += a * (az - f[2])
+        th_g = s.rest_gyro_threshold_rads
+        th_a = s.rest_accel_threshold_mps2
+        ex, ey, ez = ax - f[0], ay - f[1], az - f[2]
+        still = (
+            g[0] * g[0] + g[1] * g[1] + g[2] * g[2] < th_g * th_g
+            and ex * ex + ey * ey + ez * ez < th_a * th_a
+            and ln * ln + le * le + ld * ld < th_a * th_a
+        )
+        if still:
+            self._rest_time += dt
+        else:
+            self._rest_time = 0.0
+            self._still_since_start = False
+        self._at_rest = still and (self._rest_time >= s.rest_min_s or self._still_since_start)
+
+    # ------------------------------------------------------------------------ corrections
+
+    def _correct(self) -> None:
+        s = self.settings
+        t = self._acc_t
+        n = self._acc_n
+        inv_n = 1.0 / n
+        # Propagate P over the interval: Phi = [[I, -C], [0, I]], C = int R dt.
+        phi = self._phi
+        phi[:3, 3:] = np.reshape(self._acc_c, (3, 3))
+        phi[:3, 3:] *= -1.0
+        P = phi @ self._P @ phi.T
+        P += self._q_rate * t
+        dx = np.zeros(6)
+
+        # Gravity: horizontal part of the filtered specific-force direction against "up".
+        a = self._acc_a
+        fx, fy, fz = self._lowpass(a[0] * inv_n, a[1] * inv_n, a[2] * inv_n, t)
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > 1e-3:
+            ux, uy, uz = fx / norm, fy / norm, fz / norm
+            h = np.array([[0.0, uz, -uy, 0.0, 0.0, 0.0], [-uz, 0.0, ux, 0.0, 0.0, 0.0]])
+            ph = P @ h.T
+            (s00, s01), (_, s11) = (h @ ph).tolist()
+            dev = self._acc_norm_dev * inv_n / STANDARD_GRAVITY_MPS2
+            sigma = s.accel_noise_rad * (1.0 + s.accel_norm_weight * dev)
+            r = sigma * sigma
+            yx, yy = -ux, -uy
+            a00, a11 = s00 + r, s11 + r
+            det = a00 * a11 - s01 * s01
+            d2 = (a11 * yx * yx - 2.0 * s01 * yx * yy + a00 * yy * yy) / det
+            if d2 > s.accel_gate:
+                # Implausible: a knock or a sustained acceleration. Trust it less, smoothly --
+                # unless it persists longer than any acceleration can (velocity stays bounded):
+                # then the estimate is what is wrong, and its tilt uncertainty is widened.
+                self.counters["accel_downweighted"] += 1
+                self._accel_gated_s += t
+                if self._accel_gated_s > s.accel_reset_s:
+                    self.counters["tilt_resets"] += 1
+                    self._accel_gated_s = 0.0
+                    P[0, 0] += s.initial_tilt_std_rad**2
+                    P[1, 1] += s.initial_tilt_std_rad**2
+                    s00 += s.initial_tilt_std_rad**2
+                    s11 += s.initial_tilt_std_rad**2
+                    self._mag_ref_age = 0.0  # the dip seen so far came with the wrong tilt
+                else:
+                    r *= d2 / s.accel_gate
+                a00, a11 = s00 + r, s11 + r
+                det = a00 * a11 - s01 * s01
+            else:
+                self._accel_gated_s = 0.0
+            sinv = np.array([[a11, -s01], [-s01, a00]]) / det
+            k = ph @ sinv
+            if not s.accel_corrects_heading:
+                # Gravity carries no heading information: a heading correction through the
+                # correlations only amplifies model errors, so that gain row is zeroed.
+                k[2] = 0.0
+            dx += k @ np.array([yx, yy])
+            ikh = self._eye6 - k @ h
+            P = ikh @ P @ ikh.T + (k @ k.T) * r  # Joseph form: valid for the constrained gain
+
+        # Rest: the mean gyro reading is the bias; velocity is zero.
+        if self._at_rest:
+            g = self._acc_g
+            b = self._b
+            y = np.array([g[0] * inv_n - b[0], g[1] * inv_n - b[1], g[2] * inv_n - b[2]]) - dx[3:]
+            sm = P[3:, 3:] + self._rest_r
+            k = np.linalg.solve(sm, P[3:, :]).T  # 6x3
+            dx += k @ y
+            P -= k @ P[3:, :]
+
+        # Compass: heading only.
+        if self._acc_nm:
+            m = self._acc_m
+            inv = 1.0 / self._acc_nm
+            P = self._compass(m[0] * inv, m[1] * inv, m[2] * inv, t, P, dx)
+
+        self._P = 0.5 * (P + P.T)
+        self._apply(dx)
+        self._position_step(t)
+        self._acc_c = [0.0] * 9
+        self._acc_t = 0.0
+        self._acc_n = 0
+        self._acc_a = [0.0, 0.0, 0.0]
+        self._acc_g = [0.0, 0.0, 0.0]
+        self._acc_m = [0.0, 0.0, 0.0]
+        self._acc_nm = 0
+        self._acc_norm_dev = 0.0
+
+    def _lowpass(self, x: float, y: float, z: float, t: float) -> tuple[float, float, float]:
+        """Second-order Butterworth low-pass of the earth-frame specific force (direct form II
+        transposed), cutoff sqrt(2) / (2 pi tau); coefficients follow the interval length."""
+        if self._lp_t != t:
+            fc = math.sqrt(2.0) / (2.0 * math.pi * self.settings.accel_tau_s)
+            c = math.tan(math.pi * min(fc * t, 0.49))
+            d = c * c + math.sqrt(2.0) * c + 1.0
+            b0 = c * c / d
+            a1 = 2.0 * (c * c - 1.0) / d
+            a2 = (1.0 - math.sqrt(2.0) * c + c * c) / d
+            self._lp_coef = (b0, 2.0 * b0, b0, a1, a2)
+            self._lp_t = t
+        b0, b1, b2, a1, a2 = self._lp_coef
+        s1, s2 = self._lp_s1, self._lp_s2
+        if s1 is None or s2 is None:
+            # Start in steady state at the first value.
+            self._lp_s1 = [(1.0 - b0) * x, (1.0 - b0) * y, (1.0 - b0) * z]
+            self._lp_s2 = [(b2 - a2) * x, (b2 - a2) * y, (b2 - a2) * z]
+            self._a_lpf = (x, y, z)
+            return self._a_lpf
+        out = []
+        for i, v in enumerate((x, y, z)):
+            o = b0 * v + s1[i]
+            s1[i] = b1 * v - a1 * o + s2[i]
+            s2[i] = b2 * v - a2 * o
+            out.append(o)
+        self._a_lpf = (out[0], out[1], out[2])
+        return self._a_lpf
+
+    def _compass(
+        self, mx: float, my: float, mz: float, t: float, P: np.ndarray, dx: np.ndarray
+    ) -> np.ndarray:
+        """Heading update from the mean earth-frame field; returns the updated covariance."""
+        s = self.settings
+        norm = math.sqrt(mx * mx + my * my + mz * mz)
+        horiz = math.hypot(mx, my)
+        if norm <= 0.0 or horiz < 1e-9 * norm:
+            return P
+        dip = math.atan2(mz, horiz)
+        if not self._mag_field_ok(norm, dip, t):
+            self.counters["mag_rejected"] += 1
+            return P
+        # Innovation after the corrections so far (the heading part of them turns the field).
+        heading = math.atan2(my, mx) + float(dx[2])
+        y = Q.wrap_angle(s.declination_rad - heading)
+        if not self._heading_initialised:
+            dx[2] += y
+            P[2, :] = 0.0
+            P[:, 2] = 0.0
+            P[2, 2] = s.initial_heading_std_rad**2
+            self._heading_initialised = True
+            return P
+        sigma = s.mag_noise_rad
+        if self._mag_recovery_left > 0.0:
+            sigma *= s.mag_recovery_factor
+            self._mag_recovery_left -= t
+        r = sigma * sigma
+        pzz = float(P[2, 2])
+        # A heading innovation far beyond what the covariance allows is a field that looks normal
+        # but is not (a magnet whose field happens to have the right norm and dip). If such
+        # innovations persist and agree with each other, the heading itself is off: re-anchor it.
+        if y * y > s.mag_gate * (pzz + r):
+            self.counters["mag_rejected"] += 1
+            held = self._mag_gated_since
+            if held is None or abs(Q.wrap_angle(y - held[1])) > s.mag_gate_agreement_rad:
+                self._mag_gated_since = (0.0, y)
+            else:
+                self._mag_gated_since = (held[0] + t, held[1])
+                if held[0] + t >= s.mag_gate_reset_s:
+                    self._mag_gated_since = None
+                    self._heading_initialised = False
+            return P
+        self._mag_gated_since = None
+        k = P[:, 2] / (pzz + r)
+        k[0] = 0.0
+        k[1] = 0.0  # the compass never tilts the estimate
+        if not s.mag_corrects_bias:
+            k[3:] = 0.0
+        dx += k * y
+        # Joseph form, valid for the constrained gain: (I - k e3^T) P (I - k e3^T)^T + r k k^T.
+        pk = P[:, 2].copy()
+        P = P - np.outer(k, pk) - np.outer(pk, k) + np.outer(k, k) * (pzz + r)
+        return P
+
+    def _mag_field_ok(self, norm: float, dip: float, t: float) -> bool:
+        """Disturbance detection on the field norm and dip, against references learned online."""
+        s = self.settings
+        if math.isnan(self._mag_norm_ref):
+            self._mag_norm_ref, self._mag_dip_ref = norm, dip
+            self._mag_ref_age = 0.0
+            return True
+        if self._mag_ref_age < s.mag_reference_settle_s:
+            # A young reference follows the field quickly: the dip seen at start depends on a
+            # tilt estimate that may still be settling.
+            self._mag_ref_age += t
+            a = t / (1.0 + t)
+            self._mag_norm_ref += a * (norm - self._mag_norm_ref)
+            self._mag_dip_ref += a * (dip - self._mag_dip_ref)
+            return True
+        ok = (
+            abs(norm - self._mag_norm_ref) <= s.mag_norm_tolerance * self._mag_norm_ref
+            and abs(dip - self._mag_dip_ref) <= s.mag_dip_tolerance_rad
+        )
+        if ok:
+            self._mag_disturbed_time = 0.0
+            self._mag_candidate = None
+            if self._mag_disturbed:
+                # Passing through the normal band is not enough: it must stay there a while.
+                self._mag_undisturbed_time += t
+                if self._mag_undisturbed_time < s.mag_min_undisturbed_s:
+                    return False
+                self._mag_disturbed = False
+                self._mag_recovery_left = s.mag_recovery_s
+            a = t / (s.mag_reference_tau_s + t)
+            self._mag_norm_ref += a * (norm - self._mag_norm_ref)
+            self._mag_dip_ref += a * (dip - self._mag_dip_ref)
+            return True
+        self._mag_undisturbed_time = 0.0
+        # Disturbed: is it a new steady field?
+        self._mag_disturbed = True
+        cand = self._mag_candidate
+        steady = (
+            cand is not None
+            and abs(norm - cand[0]) <= 0.5 * s.mag_norm_tolerance * cand[0]
+            and abs(dip - cand[1]) <= 0.5 * s.mag_dip_tolerance_rad
+        )
+        if not steady:
+            self._mag_candidate = (norm, dip)
+            self._mag_disturbed_time = 0.0
+        else:
+            wx, wy, wz = self._rates
+            if wx * wx + wy * wy + wz * wz > s.mag_new_reference_min_rate_rads**2:
+                self._mag_disturbed_time += t
+            if self._mag_disturbed_time >= s.mag_new_reference_s:
+                self._mag_norm_ref, self._mag_dip_ref = norm, dip
+                self._mag_disturbed = False
+                self._mag_recovery_left = s.mag_recovery_s
+                self._mag_candidate = None
+                self._mag_disturbed_time = 0.0
+        return False
+
+    def _apply(self, dx: np.ndarray) -> None:
+        """Fold the error estimate into the nominal state and reset it."""
+        ex, ey, ez, bx, by, bz = dx.tolist()
+        if ex or ey or ez:
+            dq = Q.exp((ex, ey, ez))
+            self._q = Q.normalize(Q.multiply(dq, self._q))
+            # The filtered gravity lives in the earth frame of the estimate: rotate it along.
+            if self._lp_s1 is not None and self._lp_s2 is not None:
+                self._lp_s1 = list(Q.rotate(dq, self._lp_s1))
+                self._lp_s2 = list(Q.rotate(dq, self._lp_s2))
+                self._a_lpf = Q.rotate(dq, self._a_lpf)
+            self._r = tuple(Q.to_matrix(self._q).ravel().tolist())
+        b = self._b
+        b[0] += bx
+        b[1] += by
+        b[2] += bz
+
+    def _position_step(self, t: float) -> None:
+        s = self.settings
+        pp, pv, vv = self._pv_cov
+        qa = s.accel_noise_mps2_per_sqrt_hz**2
+        pp += 2 * t * pv + t * t * vv + qa * t**3 / 3.0
+        pv += t * vv + qa * t * t / 2.0
+        vv += qa * t
+        if self._at_rest:
+            r = s.zupt_noise_mps**2
+            sv = vv + r
+            kp, kv = pv / sv, vv / sv
+            v, p = self._v, self._p
+            for i in (0, 1, 2):
+                y = -v[i]
+                p[i] += kp * y
+                v[i] += kv * y
+            pp -= kp * pv
+            pv_new = pv - kp * vv
+            vv -= kv * vv
+            pv = pv_new
+        self._pv_cov = [pp, pv, vv]
+
+    # ------------------------------------------------------------------------ outputs
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return np.array(self._q)
+
+    @property
+    def euler(self) -> np.ndarray:
+        return np.array(Q.to_euler(self._q))
+
+    @property
+    def rates(self) -> np.ndarray:
+        return np.array(self._rates)
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        """Estimated gyro bias, rad/s, body frame."""
+        return np.array(self._b)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return np.array(self._v)
+
+    @property
+    def position(self) -> np.ndarray:
+        return np.array(self._p)
+
+    @property
+    def at_rest(self) -> bool:
+        return self._at_rest
+
+    @property
+    def mag_disturbed(self) -> bool:
+        return self._mag_disturbed
+
+    @property
+    def mag_heading(self) -> float:
+        if self._last_mag is None:
+            return math.nan
+        h = magnetic_heading(self._last_mag, self._last_accel)
+        return Q.wrap_angle(h + self.settings.declination_rad) if h == h else math.nan
+
+    @property
+    def attitude_covariance(self) -> np.ndarray:
+        """Covariance of the attitude error (rad^2), as small rotations about N, E and D."""
+        return self._P[:3, :3].copy()
+
+    @property
+    def bias_covariance(self) -> np.ndarray:
+        return self._P[3:, 3:].copy()
+
+    @property
+    def velocity_covariance(self) -> np.ndarray:
+        return np.eye(3) * self._pv_cov[2]
+
+    @property
+    def position_covariance(self) -> np.ndarray:
+        return np.eye(3) * self._pv_cov[0]
+
+    def estimate(self, time_s: float) -> Estimate:
+        return Estimate(
+            time_s=time_s,
+            quaternion=self.quaternion,
+            euler_rad=self.euler,
+            rates_rads=self.rates,
+            velocity_mps=self.velocity,
+            position_m=self.position,
+            mag_heading_rad=self.mag_heading,
+            attitude_covariance=self.attitude_covariance,
+            velocity_covariance=self.velocity_covariance,
+            position_covariance=self.position_covariance,
+            flags={
+                "initialised": self._initialised,
+                "at_rest": self._at_rest,
+                "mag_disturbed": self._mag_disturbed,
+                "heading_from_mag": self._heading_initialised and self._use_mag_seen,
+            },
+        )
