@@ -85,7 +85,8 @@ _PITCH_WIGGLE_MAX_RAD = math.radians(8.0)
 
 
 class TumbleScenario:
-    """Smooth random rotation about a fixed point: a device turned over and over in the hand.
+    """Smooth random rotation about a fixed point: a device turned over and over in the hand,
+    after lying still for the first seconds (as a device does when the bridge starts).
 
     Each ZYX Euler angle is a slow drift plus a slow large swing plus two faster wiggles, all
     drawn from ``seed``: roll and yaw drift at 10-20 deg/s (random sign) so they keep turning
@@ -98,7 +99,12 @@ class TumbleScenario:
     """
 
     name = "tumble"
-    description = "smooth random rotation in all axes (seeded), peak rates ~120 deg/s"
+    description = (
+        "picked up after 3 s on the table, then smooth random rotation in all axes (seeded), "
+        "peak rates ~120 deg/s"
+    )
+    START_REST_S = 3.0
+    PICKUP_S = 2.0
 
     def __init__(self, seed: int = 0) -> None:
         rng = np.random.default_rng(seed)
@@ -126,7 +132,20 @@ class TumbleScenario:
             self._terms.append([(float(a), float(w), float(p)) for a, w, p in terms])
         self.seed = seed
 
+    def _motion_time(self, t_s: float) -> tuple[float, float]:
+        """Warped time tau(t) and its rate: still for ``START_REST_S`` (the device lies on the
+        table as the bridge starts), then a smooth pick-up over ``PICKUP_S`` in which the motion
+        speeds up from nothing (tau' goes 0 -> 1 along a smoothstep, so rates and angular
+        accelerations stay continuous), then the tumble proper."""
+        u = (t_s - self.START_REST_S) / self.PICKUP_S
+        if u <= 0.0:
+            return 0.0, 0.0
+        if u < 1.0:
+            return self.PICKUP_S * (u**3 - 0.5 * u**4), 3.0 * u * u - 2.0 * u**3
+        return t_s - self.START_REST_S - 0.5 * self.PICKUP_S, 1.0
+
     def _angles(self, t_s: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        t_s, speed = self._motion_time(t_s)
         angles = []
         rates = []
         for drift, terms in zip(self._drift_rads, self._terms, strict=True):
@@ -137,7 +156,7 @@ class TumbleScenario:
                 a += amplitude * math.sin(arg)
                 r += amplitude * w * math.cos(arg)
             angles.append(a)
-            rates.append(r)
+            rates.append(r * speed)
         return tuple(angles), tuple(rates)
 
     def pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:

@@ -35,9 +35,11 @@ QUIET_DEFAULTS = replace(
 """Every systematic error of the default board, no randomness, a fast visible warm-up."""
 
 
-def _truths(name: str, rate_hz: float, count: int, seed: int = 0) -> list[TruthState]:
+def _truths(
+    name: str, rate_hz: float, count: int, seed: int = 0, start_s: float = 0.0
+) -> list[TruthState]:
     scenario = create_scenario(name, seed)
-    return [scenario.truth(i / rate_hz) for i in range(count)]
+    return [scenario.truth(start_s + i / rate_hz) for i in range(count)]
 
 
 def _static_truth(
@@ -219,7 +221,7 @@ def test_mag_overflow_sets_the_flag_and_clips() -> None:
 
 def test_mag_is_fresh_only_when_due() -> None:
     model = Mpu9250Model(DEFAULT_DEVICE_ERRORS, seed=3)
-    truths = _truths("tumble", 200.0, 40)
+    truths = _truths("tumble", 200.0, 40, start_s=10.0)  # tumbling, past the pick-up
     first = model.sample(truths[0], 0.005, mag_due=False)
     assert first.mag == (0, 0, 0) and first.mag_status == 0  # nothing read yet
     previous = None
