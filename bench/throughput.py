@@ -360,7 +360,8 @@ def expected_packets(samples: int, settings: EndpointSettings) -> tuple[int, int
     """
     rates_hz = (settings.imu_rate_hz,) * 3 + (settings.attitude_rate_hz,) * 2
     most = sum(
-        math.ceil(samples / round(RATE_HZ / r)) for r in (*rates_hz, settings.position_rate_hz)
+        math.ceil(samples / round(RATE_HZ / r))
+        for r in (*rates_hz, settings.position_rate_hz, settings.position_rate_hz)
     )
     return math.floor(0.98 * most), most
 

@@ -48,7 +48,6 @@ from bridge import quaternion as Q
 from bridge.fusion.tilt import magnetic_heading
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
 
-
 _DEG = math.pi / 180.0
 
 
@@ -56,8 +55,13 @@ _DEG = math.pi / 180.0
 class EkfSettings:
     """Parameters of the ``ekf`` estimator (all SI; angles in rad)."""
 
-    gyro_noise_rads_per_sqrt_hz: float = 0.001
+    gyro_noise_rads_per_sqrt_hz: float = 0.0008
     """Gyro white noise density driving the attitude covariance (includes unmodelled errors)."""
+    gyro_scale_noise: float = 0.005
+    """Relative gyro error that grows with the rate (scale factor, misalignment), as noise."""
+    gyro_scale_noise_heading_factor: float = 0.0
+    """Share of that noise given to heading: the compass corrects heading slowly on purpose, as
+    it is the less trustworthy reference during fast motion."""
     gyro_bias_walk_rads_per_sqrt_s: float = 2e-5
     """Gyro bias random walk."""
     initial_bias_std_rads: float = 1.0 * _DEG
@@ -103,7 +107,7 @@ class EkfSettings:
     """After a disturbance, the compass noise is reduced for this long to pull heading back."""
     mag_recovery_factor: float = 0.3
     """Compass noise factor during recovery."""
-    mag_corrects_bias: bool = True
+    mag_corrects_bias: bool = False
     """Let heading innovations correct the gyro bias (its vertical part is observable only so)."""
     mag_gate: float = 16.0
     """Heading innovations beyond this Mahalanobis distance squared are rejected."""
@@ -205,6 +209,7 @@ class EkfEstimator:
         self._acc_m = [0.0, 0.0, 0.0]  # sum of R m
         self._acc_nm = 0
         self._acc_norm_dev = 0.0  # sum of | |f| - g |
+        self._q_last_correction = self._q
         # Rest detection.
         self._gyro_lp = [0.0, 0.0, 0.0]
         self._accel_lp = [0.0, 0.0, 0.0]
@@ -353,6 +358,7 @@ class EkfEstimator:
                 heading_std = s.initial_heading_std_rad
                 self._heading_initialised = True
         self._q = Q.from_euler(roll, pitch, yaw)
+        self._q_last_correction = self._q
         r = Q.to_matrix(self._q)
         self._r = tuple(r.ravel().tolist())
         self._P[:3, :3] = np.diag(
@@ -416,6 +422,15 @@ class EkfEstimator:
         phi[:3, 3:] *= -1.0
         P = phi @ self._P @ phi.T
         P += self._q_rate * t
+        if s.gyro_scale_noise:
+            # Scale-factor and misalignment errors grow with the angle turned: (eps * angle)^2
+            # over the interval. The net angle, not the integral of |w|: vibration turns the
+            # device back and forth and its scale error cancels.
+            turned = Q.angle_between(self._q_last_correction, self._q)
+            q_scale = (s.gyro_scale_noise * turned) ** 2
+            P[0, 0] += q_scale
+            P[1, 1] += q_scale
+            P[2, 2] += q_scale * s.gyro_scale_noise_heading_factor
         dx = np.zeros(6)
 
         # Gravity: horizontal part of the filtered specific-force direction against "up".
@@ -482,6 +497,7 @@ class EkfEstimator:
 
         self._P = 0.5 * (P + P.T)
         self._apply(dx)
+        self._q_last_correction = self._q
         self._position_step(t)
         self._acc_c = [0.0] * 9
         self._acc_t = 0.0

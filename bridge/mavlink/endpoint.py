@@ -50,7 +50,7 @@ class EndpointSettings:
     ground stations change them per connection with SET_MESSAGE_INTERVAL or
     REQUEST_DATA_STREAM. ``imu_rate_hz`` covers RAW_IMU, SCALED_IMU and HIGHRES_IMU;
     ``attitude_rate_hz`` ATTITUDE and ATTITUDE_QUATERNION; ``position_rate_hz``
-    LOCAL_POSITION_NED; ``mag_heading_rate_hz`` the MAG_HDG NAMED_VALUE_FLOAT.
+    LOCAL_POSITION_NED and ODOMETRY; ``mag_heading_rate_hz`` the MAG_HDG NAMED_VALUE_FLOAT.
     """
 
     outputs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
@@ -84,6 +84,7 @@ class EndpointSettings:
             streams.MSG_ATTITUDE: self.attitude_rate_hz,
             streams.MSG_ATTITUDE_QUATERNION: self.attitude_rate_hz,
             streams.MSG_LOCAL_POSITION_NED: self.position_rate_hz,
+            streams.MSG_ODOMETRY: self.position_rate_hz,
             streams.MSG_HEARTBEAT: self.heartbeat_rate_hz,
             streams.MSG_SYS_STATUS: self.sys_status_rate_hz,
             streams.MSG_NAMED_VALUE_FLOAT: self.mag_heading_rate_hz,
@@ -243,6 +244,8 @@ class MavlinkEndpoint:
         """Fresh magnetometer readings seen; HIGHRES_IMU flags mag fields when it moved."""
         self._sample_period_s: float | None = None
         self._text_id = 0
+        self._estimator_resets = 0
+        """ResetEstimator requests issued; ODOMETRY.reset_counter (mod 256)."""
 
     @property
     def settings(self) -> EndpointSettings:
@@ -397,6 +400,11 @@ class MavlinkEndpoint:
                 link.send(chunk)
 
     @property
+    def estimator_resets(self) -> int:
+        """Estimator resets requested through this endpoint (ODOMETRY.reset_counter mod 256)."""
+        return self._estimator_resets
+
+    @property
     def stats(self) -> EndpointStats:
         return EndpointStats(tuple(link.stats() for link in self._links))
 
@@ -430,6 +438,8 @@ class MavlinkEndpoint:
             msg = messages.attitude_quaternion(sample.time_s, estimate)
         elif msg_id == streams.MSG_LOCAL_POSITION_NED:
             msg = messages.local_position_ned(sample.time_s, estimate)
+        elif msg_id == streams.MSG_ODOMETRY:
+            msg = messages.odometry(sample.time_s, estimate, self._estimator_resets)
         else:
             raise KeyError(f"message {msg_id} is not sample-driven")
         built[key] = msg
@@ -493,6 +503,9 @@ class MavlinkEndpoint:
         for reply in outcome.replies:
             link.send(reply)
         if outcome.reset_estimator:
+            # Counted here, where the reset is decided: the pipeline acts on the request before
+            # the next publish, so every ODOMETRY after it carries the new count.
+            self._estimator_resets += 1
             requests.append(ResetEstimator(cmd.source_system, cmd.source_component, link.url))
 
     def _handle_request_data_stream(self, link: _Link, msg: Any) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge import __version__
+from bridge import quaternion as quat
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, ImuSample, LinkHealth
 
 INT16_MIN, INT16_MAX = -32768, 32767
@@ -47,6 +48,15 @@ CAPABILITY_COMMAND_INT = 8
 CAPABILITY_MAVLINK2 = 8192
 FIRMWARE_VERSION_TYPE_DEV = 0
 FIRMWARE_VERSION_TYPE_OFFICIAL = 255
+
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_FRD = 12
+MAV_ESTIMATOR_TYPE_UNKNOWN = 0
+MAV_ESTIMATOR_TYPE_NAIVE = 1
+ODOMETRY_QUALITY_UNKNOWN = 0
+"""ODOMETRY.quality: 0 is "unknown/unset" (-1 would claim the odometry has failed)."""
+COVARIANCE_TRIANGLE_LENGTH = 21
+"""The upper-right triangle (diagonal included) of a 6x6 covariance matrix."""
 
 MG_PER_MPS2 = 1000.0 / STANDARD_GRAVITY_MPS2
 MGAUSS_PER_UT = 10.0
@@ -286,6 +296,102 @@ def local_position_ned(
     vx, vy, vz = _vec3(estimate.velocity_mps)
     return mavlink2.MAVLink_local_position_ned_message(
         time_boot_ms=time_boot_ms(time_s), x=x, y=y, z=z, vx=vx, vy=vy, vz=vz
+    )
+
+
+def covariance_triangle(matrix: np.ndarray) -> list[float]:
+    """The row-major upper-right triangle of a 6x6 matrix, diagonal included: (0,0)..(0,5),
+    (1,1)..(1,5), ..., (5,5) -- the 21 values ODOMETRY's covariance fields carry."""
+    m = np.asarray(matrix, dtype=float)
+    if m.shape != (6, 6):
+        raise ValueError(f"a 6x6 covariance matrix was expected, got shape {m.shape}")
+    return [float(m[i, j]) for i in range(6) for j in range(i, 6)]
+
+
+def _covariance3(cov: np.ndarray | None, what: str) -> np.ndarray | None:
+    if cov is None:
+        return None
+    m = np.asarray(cov, dtype=float)
+    if m.shape != (3, 3):
+        raise ValueError(f"Estimate.{what} must be 3x3 or None, got shape {m.shape}")
+    return m
+
+
+def odometry_estimator_type(estimate: Estimate) -> int:
+    """ODOMETRY.estimator_type for ``estimate``.
+
+    MAV_ESTIMATOR_TYPE has no entry for an inertial-only (IMU and compass) estimator. NAIVE is
+    "an estimator without any real covariance feedback": exactly an estimate with no covariance
+    at all. An estimator that has covariances (the EKF, the report's Kalman filters) is not
+    naive, and every other entry is wrong for it: VISION, VIO, GPS, GPS_INS, MOCAP and LIDAR
+    name aiding sensors the bridge does not have, and AUTOPILOT means the vehicle's own flight
+    estimator, which the bridge is not (it may run beside one). So those are UNKNOWN.
+    """
+    covariances = (
+        estimate.attitude_covariance,
+        estimate.velocity_covariance,
+        estimate.position_covariance,
+    )
+    if all(c is None for c in covariances):
+        return MAV_ESTIMATOR_TYPE_NAIVE
+    return MAV_ESTIMATOR_TYPE_UNKNOWN
+
+
+def odometry(
+    time_s: float, estimate: Estimate, reset_counter: int
+) -> mavlink2.MAVLink_odometry_message:
+    """ODOMETRY: pose in MAV_FRAME_LOCAL_NED, twist in MAV_FRAME_BODY_FRD, with covariances.
+
+    Pose: NED position (m) and the attitude quaternion (w, x, y, z, body FRD -> NED). Its
+    covariance states are (x, y, z, roll, pitch, yaw); the orientation part uses fixed axes of
+    the pose frame, as ROS REP 147 (which ODOMETRY follows) does, so the estimator's attitude
+    covariance -- small rotations about N, E and D -- goes in as it is. Twist: the NED velocity
+    rotated into the body frame (v_body = R^T v_ned, R = body -> NED) with its covariance
+    rotated alike (R^T C R), and the body rates. Elements we do not know are NaN: the rate
+    variances, the position-attitude and velocity-rate cross terms, and every element of a
+    block the estimator has no covariance for; when the position (resp. velocity) covariance is
+    missing, element 0 is NaN, which marks the whole array unknown. ``reset_counter`` is sent
+    modulo 256 (uint8; receivers look for a change).
+    """
+    q = np.asarray(estimate.quaternion[:4], dtype=float)
+    r = quat.to_matrix(q)
+    x, y, z = _vec3(estimate.position_m)
+    v_ned = np.array(_vec3(estimate.velocity_mps))
+    vx, vy, vz = (float(v) for v in r.T @ v_ned)
+    p, qr, rr = _vec3(estimate.rates_rads)
+
+    pose = np.full((6, 6), math.nan)
+    position_cov = _covariance3(estimate.position_covariance, "position_covariance")
+    attitude_cov = _covariance3(estimate.attitude_covariance, "attitude_covariance")
+    if position_cov is not None:
+        pose[:3, :3] = position_cov
+    if attitude_cov is not None:
+        pose[3:, 3:] = attitude_cov
+
+    twist = np.full((6, 6), math.nan)
+    velocity_cov = _covariance3(estimate.velocity_covariance, "velocity_covariance")
+    if velocity_cov is not None:
+        twist[:3, :3] = r.T @ velocity_cov @ r
+
+    return mavlink2.MAVLink_odometry_message(
+        time_usec=time_usec(time_s),
+        frame_id=MAV_FRAME_LOCAL_NED,
+        child_frame_id=MAV_FRAME_BODY_FRD,
+        x=x,
+        y=y,
+        z=z,
+        q=[float(v) for v in q],
+        vx=vx,
+        vy=vy,
+        vz=vz,
+        rollspeed=p,
+        pitchspeed=qr,
+        yawspeed=rr,
+        pose_covariance=covariance_triangle(pose),
+        velocity_covariance=covariance_triangle(twist),
+        reset_counter=reset_counter & 0xFF,
+        estimator_type=odometry_estimator_type(estimate),
+        quality=ODOMETRY_QUALITY_UNKNOWN,
     )
 
 
