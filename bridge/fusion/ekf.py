@@ -2,10 +2,11 @@
 velocity and position -- the estimator the 2015 report's title promised.
 
 State
-    nominal: attitude quaternion q (body FRD -> NED), gyro bias b (rad/s, body), NED velocity v
-    and position p; error state: a small rotation ``dtheta`` in the *earth* frame
-    (q_true = exp(dtheta) * q) and ``db``; covariance P (6x6) for (dtheta, db), and a 2x2
-    position/velocity covariance shared by the three NED axes.
+    nominal: attitude quaternion q (body FRD -> NED), gyro bias b (rad/s, body), gyro scale-factor
+    errors k (gyro = (1 + k) * rate + b), NED velocity v and position p; error state: a small
+    rotation ``dtheta`` in the *earth* frame (q_true = exp(dtheta) * q), ``db`` and ``dk``;
+    covariance P (9x9) for (dtheta, db, dk), and a 2x2 position/velocity covariance shared by the
+    three NED axes. Scale factors are learned only when ``initial_scale_std`` > 0.
 
 Prediction, every sample
     q <- q * exp((gyro - b) dt) with the sample's own dt (firmware timestamps), v and p from the
@@ -49,6 +50,8 @@ from bridge.fusion.tilt import magnetic_heading
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
 
 _DEG = math.pi / 180.0
+_N = 9
+"""Error-state size: attitude (3, earth frame), gyro bias (3), gyro scale factors (3)."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,16 @@ class EkfSettings:
     gyro_scale_noise_heading_factor: float = 0.0
     """Share of that noise given to heading: the compass corrects heading slowly on purpose, as
     it is the less trustworthy reference during fast motion."""
+    initial_scale_std: float = 0.0
+    """Uncertainty of each gyro axis' scale factor at start. 0 (default) keeps the scale factors
+    fixed at 1: on the BROAD trials (a factory-calibrated IMU) learning them costs accuracy, as
+    fast rotation and magnet trials feed them errors of other origin. For an uncalibrated
+    MPU-9250 (scale tolerance +/-3 %) 0.01 lets the filter learn them: see the benchmark."""
+    gyro_scale_walk_per_sqrt_s: float = 1e-6
+    scale_learning_max_accel_dev: float = 0.02
+    """Gyro scale factors are corrected only while | |a| - g | / g stays below this."""
+    max_scale_error: float = 0.1
+    """Scale-factor estimates are clamped to +/- this fraction."""
     gyro_bias_walk_rads_per_sqrt_s: float = 2e-5
     """Gyro bias random walk."""
     initial_bias_std_rads: float = 1.0 * _DEG
@@ -169,13 +182,15 @@ class EkfEstimator:
             "tilt_resets": 0,
         }
         # Constants of the correction step, built once.
-        self._eye6 = np.eye(6)
-        self._phi = np.eye(6)
+        self._eye = np.eye(_N)
+        self._phi = np.eye(_N)
         self._q_rate = np.diag(
             [settings.gyro_noise_rads_per_sqrt_hz**2] * 3
             + [settings.gyro_bias_walk_rads_per_sqrt_s**2] * 3
+            + [settings.gyro_scale_walk_per_sqrt_s**2] * 3
         )
         self._rest_r = np.eye(3) * settings.rest_bias_noise_rads**2
+        self._learn_scale = settings.initial_scale_std > 0.0
         self.reset()
 
     # ------------------------------------------------------------------------------ state
@@ -190,9 +205,10 @@ class EkfEstimator:
         self._rates = (0.0, 0.0, 0.0)
         self._v = [0.0, 0.0, 0.0]
         self._p = [0.0, 0.0, 0.0]
-        self._P = np.zeros((6, 6))
-        b0 = s.initial_bias_std_rads**2
-        self._P[3:, 3:] = np.eye(3) * b0
+        self._P = np.zeros((_N, _N))
+        self._P[3:6, 3:6] = np.eye(3) * s.initial_bias_std_rads**2
+        self._P[6:, 6:] = np.eye(3) * s.initial_scale_std**2
+        self._k = [0.0, 0.0, 0.0]  # gyro scale-factor errors: gyro = (1 + k) * rate + b
         # Position/velocity covariance, the same for each NED axis: (pp, pv, vv).
         self._pv_cov = [0.0, 0.0, 0.0]
         self._a_lpf: tuple[float, float, float] = (0.0, 0.0, -STANDARD_GRAVITY_MPS2)
@@ -202,6 +218,7 @@ class EkfEstimator:
         self._lp_coef = (1.0, 0.0, 0.0, 0.0, 0.0)
         # Accumulators between corrections.
         self._acc_c = [0.0] * 9  # integral of R dt
+        self._acc_d = [0.0] * 9  # integral of R diag(w) dt
         self._acc_t = 0.0
         self._acc_n = 0
         self._acc_a = [0.0, 0.0, 0.0]  # sum of R f
@@ -270,8 +287,12 @@ class EkfEstimator:
             return
 
         # Attitude: q <- q * exp(w dt / 2) with the bias removed.
-        b = self._b
-        wx, wy, wz = gx - b[0], gy - b[1], gz - b[2]
+        b, k = self._b, self._k
+        wx, wy, wz = (
+            (gx - b[0]) / (1.0 + k[0]),
+            (gy - b[1]) / (1.0 + k[1]),
+            (gz - b[2]) / (1.0 + k[2]),
+        )
         self._rates = (wx, wy, wz)
         hx, hy, hz = 0.5 * wx * dt, 0.5 * wy * dt, 0.5 * wz * dt
         n2 = hx * hx + hy * hy + hz * hz
@@ -309,6 +330,8 @@ class EkfEstimator:
         cacc[6] += r20 * dt
         cacc[7] += r21 * dt
         cacc[8] += r22 * dt
+        if self._learn_scale:
+            self._accumulate_scale(r00, r01, r02, r10, r11, r12, r20, r21, r22, wx, wy, wz, dt)
 
         # Specific force in NED; velocity and position.
         fn = r00 * ax + r01 * ay + r02 * az
@@ -344,6 +367,35 @@ class EkfEstimator:
         self._acc_n += 1
         if self._acc_t * self.settings.correction_rate_hz >= 1.0:
             self._correct()
+
+    def _accumulate_scale(
+        self,
+        r00: float,
+        r01: float,
+        r02: float,
+        r10: float,
+        r11: float,
+        r12: float,
+        r20: float,
+        r21: float,
+        r22: float,
+        wx: float,
+        wy: float,
+        wz: float,
+        dt: float,
+    ) -> None:
+        """Scale-factor errors: dtheta' = -R diag(w) dk, so Phi_theta_k = -int R diag(w) dt."""
+        d = self._acc_d
+        wxd, wyd, wzd = wx * dt, wy * dt, wz * dt
+        d[0] += r00 * wxd
+        d[1] += r01 * wyd
+        d[2] += r02 * wzd
+        d[3] += r10 * wxd
+        d[4] += r11 * wyd
+        d[5] += r12 * wzd
+        d[6] += r20 * wxd
+        d[7] += r21 * wyd
+        d[8] += r22 * wzd
 
     def _initialise(self, ax: float, ay: float, az: float, m: list[float] | None) -> None:
         s = self.settings
@@ -418,8 +470,10 @@ class EkfEstimator:
         inv_n = 1.0 / n
         # Propagate P over the interval: Phi = [[I, -C], [0, I]], C = int R dt.
         phi = self._phi
-        phi[:3, 3:] = np.reshape(self._acc_c, (3, 3))
-        phi[:3, 3:] *= -1.0
+        phi[:3, 3:6] = np.reshape(self._acc_c, (3, 3))
+        phi[:3, 3:6] *= -1.0
+        phi[:3, 6:] = np.reshape(self._acc_d, (3, 3))
+        phi[:3, 6:] *= -1.0
         P = phi @ self._P @ phi.T
         P += self._q_rate * t
         if s.gyro_scale_noise:
@@ -431,7 +485,7 @@ class EkfEstimator:
             P[0, 0] += q_scale
             P[1, 1] += q_scale
             P[2, 2] += q_scale * s.gyro_scale_noise_heading_factor
-        dx = np.zeros(6)
+        dx = np.zeros(_N)
 
         # Gravity: horizontal part of the filtered specific-force direction against "up".
         a = self._acc_a
@@ -439,7 +493,8 @@ class EkfEstimator:
         norm = math.sqrt(fx * fx + fy * fy + fz * fz)
         if norm > 1e-3:
             ux, uy, uz = fx / norm, fy / norm, fz / norm
-            h = np.array([[0.0, uz, -uy, 0.0, 0.0, 0.0], [-uz, 0.0, ux, 0.0, 0.0, 0.0]])
+            h = np.zeros((2, _N))
+            h[0, 1], h[0, 2], h[1, 0], h[1, 2] = uz, -uy, -uz, ux
             ph = P @ h.T
             (s00, s01), (_, s11) = (h @ ph).tolist()
             dev = self._acc_norm_dev * inv_n / STANDARD_GRAVITY_MPS2
@@ -471,23 +526,27 @@ class EkfEstimator:
                 self._accel_gated_s = 0.0
             sinv = np.array([[a11, -s01], [-s01, a00]]) / det
             k = ph @ sinv
+            if dev > s.scale_learning_max_accel_dev:
+                # The specific force departs from g: linear or centripetal acceleration, which
+                # looks like a rate error; the scale factors learn only from clean gravity.
+                k[6:] = 0.0
             if not s.accel_corrects_heading:
                 # Gravity carries no heading information: a heading correction through the
                 # correlations only amplifies model errors, so that gain row is zeroed.
                 k[2] = 0.0
             dx += k @ np.array([yx, yy])
-            ikh = self._eye6 - k @ h
+            ikh = self._eye - k @ h
             P = ikh @ P @ ikh.T + (k @ k.T) * r  # Joseph form: valid for the constrained gain
 
         # Rest: the mean gyro reading is the bias; velocity is zero.
         if self._at_rest:
             g = self._acc_g
             b = self._b
-            y = np.array([g[0] * inv_n - b[0], g[1] * inv_n - b[1], g[2] * inv_n - b[2]]) - dx[3:]
-            sm = P[3:, 3:] + self._rest_r
-            k = np.linalg.solve(sm, P[3:, :]).T  # 6x3
+            y = np.array([g[0] * inv_n - b[0], g[1] * inv_n - b[1], g[2] * inv_n - b[2]]) - dx[3:6]
+            sm = P[3:6, 3:6] + self._rest_r
+            k = np.linalg.solve(sm, P[3:6, :]).T  # N x 3
             dx += k @ y
-            P -= k @ P[3:, :]
+            P -= k @ P[3:6, :]
 
         # Compass: heading only.
         if self._acc_nm:
@@ -500,6 +559,7 @@ class EkfEstimator:
         self._q_last_correction = self._q
         self._position_step(t)
         self._acc_c = [0.0] * 9
+        self._acc_d = [0.0] * 9
         self._acc_t = 0.0
         self._acc_n = 0
         self._acc_a = [0.0, 0.0, 0.0]
@@ -651,7 +711,12 @@ class EkfEstimator:
 
     def _apply(self, dx: np.ndarray) -> None:
         """Fold the error estimate into the nominal state and reset it."""
-        ex, ey, ez, bx, by, bz = dx.tolist()
+        ex, ey, ez, bx, by, bz, kx, ky, kz = dx.tolist()
+        k = self._k
+        lim = self.settings.max_scale_error
+        k[0] = min(max(k[0] + kx, -lim), lim)
+        k[1] = min(max(k[1] + ky, -lim), lim)
+        k[2] = min(max(k[2] + kz, -lim), lim)
         if ex or ey or ez:
             dq = Q.exp((ex, ey, ez))
             self._q = Q.normalize(Q.multiply(dq, self._q))
@@ -708,6 +773,11 @@ class EkfEstimator:
         return np.array(self._b)
 
     @property
+    def gyro_scale_error(self) -> np.ndarray:
+        """Estimated gyro scale-factor errors per body axis (gyro = (1 + k) rate + bias)."""
+        return np.array(self._k)
+
+    @property
     def velocity(self) -> np.ndarray:
         return np.array(self._v)
 
@@ -737,7 +807,7 @@ class EkfEstimator:
 
     @property
     def bias_covariance(self) -> np.ndarray:
-        return self._P[3:, 3:].copy()
+        return self._P[3:6, 3:6].copy()
 
     @property
     def velocity_covariance(self) -> np.ndarray:

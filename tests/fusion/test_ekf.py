@@ -249,3 +249,33 @@ def test_reset_and_estimate_snapshot():
     est.reset()
     assert est.quaternion == pytest.approx([1.0, 0.0, 0.0, 0.0])
     assert np.all(est.position == 0)
+
+
+def test_learns_gyro_scale_factors_when_asked():
+    """An uncalibrated MPU-9250 gyro is off by up to 3 % in scale: with scale learning on, the
+    filter finds the errors while tumbling and tracks attitude closely; with it off, it cannot."""
+    errors = dataclasses.replace(
+        PERFECT_DEVICE, gyro_scale_error=(0.02, -0.015, 0.01), gyro_bias_rads=(0.01, 0.0, -0.005)
+    )
+    data = simulate("tumble", 90.0, errors)
+    results = {}
+    for std in (0.0, 0.02):
+        est = EkfEstimator(
+            rate_hz=RATE,
+            initial_scale_std=std,
+            declination_rad=math.radians(DEFAULT_FIELD.declination_deg),
+        )
+        errs = []
+        for gyro, accel, mag, truth in data:
+            est.update(gyro, accel, mag, DT)
+            if truth.time_s > 60.0:
+                errs.append(math.degrees(Q.angle_between(est.quaternion, truth.quaternion)))
+        results[std] = (math.sqrt(np.mean(np.square(errs))), est.gyro_scale_error)
+    from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
+
+    body_scale = np.abs(rotation_matrix(DEFAULT_BOARD_ORIENTATION)) @ np.array(
+        errors.gyro_scale_error
+    )
+    assert np.abs(results[0.02][1] - body_scale).max() < 0.01
+    assert np.all(results[0.0][1] == 0.0)
+    assert results[0.02][0] < 0.8 * results[0.0][0]
