@@ -60,6 +60,8 @@ class EkfSettings:
 
     gyro_noise_rads_per_sqrt_hz: float = 0.0008
     """Gyro white noise density driving the attitude covariance (includes unmodelled errors)."""
+    gyro_noise_tilt_factor: float = 0.3
+    """Factor on the gyro noise for the two tilt axes (the heading axis takes it as is)."""
     gyro_scale_noise: float = 0.005
     """Relative gyro error that grows with the rate (scale factor, misalignment), as noise."""
     gyro_scale_noise_heading_factor: float = 0.0
@@ -69,7 +71,8 @@ class EkfSettings:
     """Uncertainty of each gyro axis' scale factor at start. 0 (default) keeps the scale factors
     fixed at 1: on the BROAD trials (a factory-calibrated IMU) learning them costs accuracy, as
     fast rotation and magnet trials feed them errors of other origin. For an uncalibrated
-    MPU-9250 (scale tolerance +/-3 %) 0.01 lets the filter learn them: see the benchmark."""
+    MPU-9250 (scale tolerance +/-3 %) 0.01 lets the filter learn them; give the tilt axes their
+    full gyro noise then (``gyro_noise_tilt_factor`` = 1), or the scale states learn too little."""
     gyro_scale_walk_per_sqrt_s: float = 1e-6
     scale_learning_max_accel_dev: float = 0.02
     """Gyro scale factors are corrected only while | |a| - g | / g stays below this."""
@@ -184,8 +187,9 @@ class EkfEstimator:
         # Constants of the correction step, built once.
         self._eye = np.eye(_N)
         self._phi = np.eye(_N)
+        tilt_q = (settings.gyro_noise_rads_per_sqrt_hz * settings.gyro_noise_tilt_factor) ** 2
         self._q_rate = np.diag(
-            [settings.gyro_noise_rads_per_sqrt_hz**2] * 3
+            [tilt_q, tilt_q, settings.gyro_noise_rads_per_sqrt_hz**2]
             + [settings.gyro_bias_walk_rads_per_sqrt_s**2] * 3
             + [settings.gyro_scale_walk_per_sqrt_s**2] * 3
         )

@@ -263,6 +263,7 @@ def test_learns_gyro_scale_factors_when_asked():
         est = EkfEstimator(
             rate_hz=RATE,
             initial_scale_std=std,
+            gyro_noise_tilt_factor=1.0,
             declination_rad=math.radians(DEFAULT_FIELD.declination_deg),
         )
         errs = []
