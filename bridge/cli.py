@@ -29,6 +29,7 @@ RUN_EPILOG = """\
 examples:
   imu-bridge run --sim                              simulated IMU, MAVLink to 127.0.0.1:14550
   imu-bridge run --sim --sim-scenario smr-square --sim-truth truth.csv --duration 60
+  imu-bridge run --sim firmware                     the real firmware in simavr (build it first)
   imu-bridge run --port /dev/ttyUSB0                an Arduino Nano running firmware/imu_bridge
   imu-bridge run --port /dev/ttyUSB0 --format text --baud 115200     the 2015 report's firmware
   imu-bridge run --sim --out udpout:127.0.0.1:14550 --out udpin:127.0.0.1:14551
@@ -85,7 +86,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--port", metavar="DEV", help="serial device of the Arduino, e.g. /dev/ttyUSB0"
     )
     which.add_argument(
-        "--sim", action="store_true", help="built-in simulated Arduino + MPU-9250 on a pty"
+        "--sim",
+        nargs="?",
+        const="python",
+        choices=("python", "firmware"),
+        metavar="KIND",
+        help="simulated IMU on a pty: python (the default) is the built-in simulated Arduino; "
+        "firmware runs the real firmware in simavr on a virtual MPU-9250 (build it first: "
+        "make -C firmware && make -C firmware/sim)",
     )
     which.add_argument("--capture", metavar="FILE", help="replay a capture made with --record")
     src.add_argument(
@@ -277,7 +285,30 @@ def cmd_run(args: argparse.Namespace) -> int:
     truth_fh: TextIO | None = None
     sim = None
     try:
-        if args.sim:
+        if args.sim == "firmware":
+            from bridge.sources.firmware_sim import FirmwareSim, FirmwareSimSettings
+            from bridge.sources.serial_port import SerialSettings, SerialSource
+
+            if args.sim_format != "binary" or args.sim_rate != 200.0:
+                print(
+                    "imu-bridge: --sim-format and --sim-rate apply to --sim python; the firmware "
+                    "boots at 200 Hz in the binary format",
+                    file=sys.stderr,
+                )
+                return EXIT_USAGE
+            sink = None
+            if args.sim_truth:
+                truth_fh = Path(args.sim_truth).open("w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in finally
+                sink = TruthWriter(truth_fh)
+            sim = FirmwareSim(
+                FirmwareSimSettings(scenario=args.sim_scenario, seed=args.sim_seed),
+                truth_sink=sink,
+                clock=clock,
+            )
+            sim.start()
+            source = SerialSource(SerialSettings(port=sim.port, baud=args.baud or 500000))
+            log.info("firmware in simavr (%s) on %s", args.sim_scenario, sim.port)
+        elif args.sim:
             from bridge.sources.serial_port import SerialSettings, SerialSource
             from bridge.sources.sim_arduino import SimArduinoSettings, SimulatedArduino
 

@@ -171,7 +171,14 @@ class Pipeline:
                 self._on_info(frame)
             elif isinstance(frame, DeviceText):
                 self.stats.device_texts += 1
-                log.warning("device: %s", frame.text)
+                level = (
+                    logging.ERROR
+                    if frame.severity <= 3
+                    else logging.WARNING
+                    if frame.severity == 4
+                    else logging.INFO
+                )
+                log.log(level, "device: %s", frame.text)
                 self.endpoint.statustext(frame.severity, f"IMU: {frame.text}"[:150])
 
     def _on_sample(self, raw: RawSample) -> None:

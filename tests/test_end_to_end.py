@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -20,6 +21,8 @@ import numpy as np
 import pytest
 
 from bridge.mavlink import mavutil
+
+REPO = Path(__file__).resolve().parents[1]
 
 STREAMS = {
     "RAW_IMU": 50.0,
@@ -59,7 +62,7 @@ def wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def run_bridge(tmp_path: Path, scenario: str, duration_s: float, *extra: str):
+def run_bridge(tmp_path: Path, scenario: str, duration_s: float, *extra: str, sim: str = "python"):
     port = free_udp_port()
     listener = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     truth_path = tmp_path / "truth.csv"
@@ -69,6 +72,7 @@ def run_bridge(tmp_path: Path, scenario: str, duration_s: float, *extra: str):
         "bridge.cli",
         "run",
         "--sim",
+        sim,
         "--sim-scenario",
         scenario,
         "--duration",
@@ -79,7 +83,10 @@ def run_bridge(tmp_path: Path, scenario: str, duration_s: float, *extra: str):
         str(truth_path),
         *extra,
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    env = {**os.environ, "IMU_BRIDGE_REPO": str(REPO)}
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO, env=env
+    )
     messages: dict[str, list] = defaultdict(list)
     deadline = time.monotonic() + duration_s + 20.0
     try:
@@ -136,13 +143,13 @@ def test_message_contents_are_consistent(tumble):
     assert math.isclose(att_q.q1**2 + att_q.q2**2 + att_q.q3**2 + att_q.q4**2, 1.0, rel_tol=1e-5)
 
 
-def test_attitude_follows_the_simulated_motion(tumble):
-    messages, truth_path, _ = tumble
+def attitude_errors_deg(messages, truth_path: Path, after_ms: float = 3000.0):
+    """RMS roll and pitch error of ATTITUDE against the truth file, away from gimbal lock."""
     t_truth, q_truth = read_truth(truth_path)
     errors_roll, errors_pitch = [], []
     for _, att in messages["ATTITUDE"]:
         t = att.time_boot_ms
-        if t < 3000:  # let the filter settle
+        if t < after_ms:  # let the filter settle
             continue
         i = int(np.searchsorted(t_truth, t))
         if i <= 0 or i >= len(t_truth):
@@ -157,4 +164,34 @@ def test_attitude_follows_the_simulated_motion(tumble):
     assert len(errors_roll) > 100
     rms_roll = math.degrees(math.sqrt(np.mean(np.square(errors_roll))))
     rms_pitch = math.degrees(math.sqrt(np.mean(np.square(errors_pitch))))
+    return rms_roll, rms_pitch
+
+
+def test_attitude_follows_the_simulated_motion(tumble):
+    messages, truth_path, _ = tumble
+    rms_roll, rms_pitch = attitude_errors_deg(messages, truth_path)
     assert rms_roll < 5.0 and rms_pitch < 5.0, (rms_roll, rms_pitch)
+
+
+def test_real_firmware_in_simavr_end_to_end(tmp_path):
+    """The Arduino firmware, unmodified, in simavr on a virtual MPU-9250 fed by the same motion
+    and sensor model: through the bridge to a ground station, ATTITUDE follows the motion."""
+    from bridge.sources.firmware_sim import firmware_paths, toolchain_problem
+
+    problem = toolchain_problem()
+    built = firmware_paths(REPO)
+    if problem is None and not (built.harness.is_file() and built.firmware_elf.is_file()):
+        problem = "firmware or harness not built: make -C firmware && make -C firmware/sim"
+    if problem:
+        if "CI" in os.environ:
+            pytest.fail(f"CI must run the firmware end to end: {problem}")
+        pytest.skip(problem)
+    messages, truth_path, out = run_bridge(tmp_path, "tumble", 10.0, sim="firmware")
+    assert "MPU-9250 fw" in out
+    for name in STREAMS:
+        assert messages.get(name), f"no {name} from the firmware run; bridge said:\n{out}"
+    arrivals = [t for t, _ in messages["ATTITUDE"]]
+    assert (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) > 45.0
+    assert messages["SYS_STATUS"][-1][1].errors_comm == 0
+    rms_roll, rms_pitch = attitude_errors_deg(messages, truth_path)
+    assert rms_roll < 3.0 and rms_pitch < 3.0, (rms_roll, rms_pitch)
