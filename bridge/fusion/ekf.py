@@ -60,9 +60,9 @@ class EkfSettings:
 
     gyro_noise_rads_per_sqrt_hz: float = 0.0008
     """Gyro white noise density driving the attitude covariance (includes unmodelled errors)."""
-    gyro_noise_tilt_factor: float = 0.3
+    gyro_noise_tilt_factor: float = 0.2
     """Factor on the gyro noise for the two tilt axes (the heading axis takes it as is)."""
-    gyro_scale_noise: float = 0.005
+    gyro_scale_noise: float = 0.003
     """Relative gyro error that grows with the rate (scale factor, misalignment), as noise."""
     gyro_scale_noise_heading_factor: float = 0.0
     """Share of that noise given to heading: the compass corrects heading slowly on purpose, as
@@ -89,7 +89,7 @@ class EkfSettings:
 
     accel_tau_s: float = 2.5
     """Time constant of the earth-frame low-pass of the specific force used as gravity."""
-    accel_noise_rad: float = 0.003
+    accel_noise_rad: float = 0.001
     """Noise of the filtered gravity direction as a measurement of tilt."""
     accel_norm_weight: float = 0.0
     """Noise inflation per relative departure of |a| from g: sigma *= 1 + w * | |a|/g - 1 |."""
@@ -514,22 +514,30 @@ class EkfEstimator:
                 # then the estimate is what is wrong, and its tilt uncertainty is widened.
                 self.counters["accel_downweighted"] += 1
                 self._accel_gated_s += t
+                gated = True
                 if self._accel_gated_s > s.accel_reset_s:
                     self.counters["tilt_resets"] += 1
                     self._accel_gated_s = 0.0
+                    # The tilt is what is wrong: widen it, and cut its ties to the other states
+                    # so the large correction to come does not leak into them.
+                    P[:2, 2:] = 0.0
+                    P[2:, :2] = 0.0
                     P[0, 0] += s.initial_tilt_std_rad**2
                     P[1, 1] += s.initial_tilt_std_rad**2
-                    s00 += s.initial_tilt_std_rad**2
-                    s11 += s.initial_tilt_std_rad**2
+                    ph = P @ h.T
+                    (s00, s01), (_, s11) = (h @ ph).tolist()
                     self._mag_ref_age = 0.0  # the dip seen so far came with the wrong tilt
                 else:
                     r *= d2 / s.accel_gate
                 a00, a11 = s00 + r, s11 + r
                 det = a00 * a11 - s01 * s01
             else:
+                gated = False
                 self._accel_gated_s = 0.0
             sinv = np.array([[a11, -s01], [-s01, a00]]) / det
             k = ph @ sinv
+            if gated:
+                k[3:] = 0.0  # an implausible innovation teaches the slow states nothing
             if dev > s.scale_learning_max_accel_dev:
                 # The specific force departs from g: linear or centripetal acceleration, which
                 # looks like a rate error; the scale factors learn only from clean gravity.
