@@ -245,7 +245,7 @@ def broad_tables(results: Sequence[TrialResult], notes: Sequence[str]) -> list[T
             "9D incl": [r.rmse_9d.inclination_deg for r in mine],
             "6D incl": [r.inclination_6d_deg for r in mine],
         }
-        rows.append(["mean", name] + [_fmt(_finite_mean(v)) for v in columns.values()])
+        rows.append(["mean", name] + [_fmt(_finite_mean(v), 3) for v in columns.values()])
         unscored = sorted({r.trial for r in mine for v in _scores(r) if not math.isfinite(v)})
         if unscored:
             mean_notes.append(
