@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet, Calibrator
+from bridge.clock import BridgeClock
 from bridge.fusion.interface import DEFAULT_ESTIMATOR, Estimator, create_estimator
 from bridge.mavlink.endpoint import (
     DEFAULT_ENDPOINT_SETTINGS,
@@ -92,8 +93,6 @@ class Pipeline:
         clock: Callable[[], float] | None = None,
         endpoint: MavlinkEndpoint | None = None,
     ) -> None:
-        from bridge.clock import BridgeClock
-
         self.settings = settings
         self.clock = clock if clock is not None else BridgeClock()
         self.source = source
