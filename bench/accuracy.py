@@ -408,7 +408,8 @@ def run_sim(run: SimRun, estimators: Sequence[str], peer_names: Sequence[str]) -
         out = adapter.run(run.gyr, run.acc, run.mag)
         q = out.quat_enu if true_north else broad.quat_multiply(to_true_north, out.quat_enu)
         drift = rms = math.nan
-        with_position = out.position_ned_m is not None and peers.has_position(adapter.estimator)
+        # Every estimator of ours reports a NED position (the Estimator interface); peers do not.
+        with_position = out.position_ned_m is not None
         if with_position:
             err = out.position_ned_m - run.position_ned_m
             drift = float(np.linalg.norm(err[-1]))

@@ -460,12 +460,3 @@ class OurEstimator:
             pos = np.array(positions, dtype=float).reshape(-1, 3)
             return StreamResult(result.quat_enu, elapsed, pos)
         return result
-
-
-def has_position(estimator: object) -> bool:
-    """Whether an estimator reports a position (a finite NED 3-vector)."""
-    try:
-        p = np.asarray(estimator.position, dtype=float)  # type: ignore[attr-defined]
-    except (AttributeError, NotImplementedError, TypeError, ValueError):
-        return False
-    return p.shape == (3,)
