@@ -6,16 +6,17 @@ State
     errors k (gyro = (1 + k) * rate + b), NED velocity v and position p; error state: a small
     rotation ``dtheta`` in the *earth* frame (q_true = exp(dtheta) * q), ``db`` and ``dk``;
     covariance P (9x9) for (dtheta, db, dk), and a 2x2 position/velocity covariance shared by the
-    three NED axes. Scale factors are learned only when ``initial_scale_std`` > 0.
+    three NED axes. Scale factors are learned unless ``initial_scale_std`` is 0.
 
 Prediction, every sample
     q <- q * exp((gyro - b) dt) with the sample's own dt (firmware timestamps), v and p from the
     specific force rotated into NED plus gravity. With an earth-frame attitude error the error
-    dynamics are dtheta' = -R db, so the transition over an interval is [[I, -int R dt], [0, I]]:
-    the integral is accumulated per sample (9 additions) and the covariance is propagated only at
-    correction time. That keeps the per-sample cost to a few microseconds in pure Python.
+    dynamics are dtheta' = -R db - R diag(w) dk, so the transition over an interval is
+    [[I, -int R dt, -int R diag(w) dt], [0, I, 0], [0, 0, I]]: the integrals are accumulated per
+    sample (18 additions) and the covariance is propagated only at correction time. That keeps
+    the per-sample cost to a few microseconds in pure Python.
 
-Corrections, at ``correction_rate_hz`` (about 50 Hz)
+Corrections, at ``correction_rate_hz`` (25 Hz)
     - gravity: the specific force rotated into the earth frame and low-pass filtered there
       (``accel_tau_s``). Linear accelerations average out in the earth frame (velocity stays
       bounded) while gravity stays; after every correction the filter state is rotated with the
@@ -23,6 +24,13 @@ Corrections, at ``correction_rate_hz`` (about 50 Hz)
       filtered direction against straight up. Its noise grows with |a| departing from g and with
       implausible innovations (robust down-weighting), so tapping, vibration and linear
       acceleration are trusted less.
+      The filtered gravity still remembers the attitude *errors* of the last seconds, and those
+      differ from today's by the gyro drift since. The measurement model carries that memory
+      (``accel_lag_model``): the same low-pass run on the drift integrals (int R dt,
+      int R diag(w) dt) gives the bias and scale-factor columns of the Jacobian, and the drift the
+      nominal bias and scale already explain is taken out of the innovation. Without it the slow
+      states learn from a measurement that lags by ``accel_tau_s``, and scale factors come out
+      wrong.
     - magnetometer: the field rotated into the earth frame gives a heading innovation only; the
       gain rows of the tilt errors are zeroed, so the compass never tilts the estimate. The field's
       norm and dip angle are checked against references learned online; a disturbed field is
@@ -41,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,24 +69,28 @@ class EkfSettings:
 
     gyro_noise_rads_per_sqrt_hz: float = 0.0008
     """Gyro white noise density driving the attitude covariance (includes unmodelled errors)."""
-    gyro_noise_tilt_factor: float = 0.2
+    gyro_noise_tilt_factor: float = 0.4
     """Factor on the gyro noise for the two tilt axes (the heading axis takes it as is)."""
     gyro_scale_noise: float = 0.003
-    """Relative gyro error that grows with the rate (scale factor, misalignment), as noise."""
+    """Relative gyro error that grows with the rate (misalignment, what the scale-factor states do
+    not catch), as noise."""
     gyro_scale_noise_heading_factor: float = 0.0
     """Share of that noise given to heading: the compass corrects heading slowly on purpose, as
     it is the less trustworthy reference during fast motion."""
-    initial_scale_std: float = 0.0
-    """Uncertainty of each gyro axis' scale factor at start. 0 (default) keeps the scale factors
-    fixed at 1: on the BROAD trials (a factory-calibrated IMU) learning them costs accuracy, as
-    fast rotation and magnet trials feed them errors of other origin. For an uncalibrated
-    MPU-9250 (scale tolerance +/-3 %) 0.01 lets the filter learn them; give the tilt axes their
-    full gyro noise then (``gyro_noise_tilt_factor`` = 1), or the scale states learn too little."""
+    initial_scale_std: float = 0.0015
+    """Uncertainty of each gyro axis' scale factor at start; 0 keeps the scale factors fixed at 1.
+    The MPU-9250's tolerance is +/-3 %, yet a small prior is what works: the scale factors are
+    learned from gravity over many turns (within 0.2 % in a minute of tumbling), and a wide prior
+    lets a factory-calibrated IMU's scale wander on errors of other origin."""
     gyro_scale_walk_per_sqrt_s: float = 1e-6
+    scale_heading_coupling: float = 0.0
+    """Share of the scale-factor uncertainty carried into heading uncertainty. 0: the compass is
+    not trusted more for it (see ``gyro_scale_noise_heading_factor``); the learned scale factors
+    still correct heading, through the rates."""
     scale_learning_max_accel_dev: float = 0.02
     """Gyro scale factors are corrected only while | |a| - g | / g stays below this."""
-    max_scale_error: float = 0.1
-    """Scale-factor estimates are clamped to +/- this fraction."""
+    max_scale_error: float = 0.03
+    """Scale-factor estimates are clamped to +/- this fraction (the MPU-9250's tolerance)."""
     gyro_bias_walk_rads_per_sqrt_s: float = 2e-5
     """Gyro bias random walk."""
     initial_bias_std_rads: float = 1.0 * _DEG
@@ -93,6 +106,11 @@ class EkfSettings:
     """Noise of the filtered gravity direction as a measurement of tilt."""
     accel_norm_weight: float = 0.0
     """Noise inflation per relative departure of |a| from g: sigma *= 1 + w * | |a|/g - 1 |."""
+    accel_lag_model: bool = True
+    """Model the low-pass's memory in the gravity update: the filtered gravity shows the attitude
+    error averaged over the last ``accel_tau_s`` or so, and that error differs from today's by the
+    bias and scale-factor drift since. Without it, those states learn from a measurement that
+    lags by seconds."""
     accel_corrects_heading: bool = False
     """Let the gravity update correct heading through the covariance correlations."""
     accel_reset_s: float = 2.0
@@ -140,6 +158,10 @@ class EkfSettings:
     rest_filter_tau_s: float = 0.5
     rest_bias_noise_rads: float = 0.02 * _DEG
     """Noise of the mean gyro reading at rest as a measurement of the bias."""
+    rest_lookback_s: float = 0.5
+    """The mean gyro of an interval at rest teaches the bias only once the rest has lasted this
+    much longer: the first moments of a slow, smooth start of motion stay below any threshold on
+    the rate, and would otherwise be learned as bias."""
 
     accel_noise_mps2_per_sqrt_hz: float = 0.05
     """Drives the velocity/position covariance (accelerometer and tilt errors)."""
@@ -194,6 +216,7 @@ class EkfEstimator:
             + [settings.gyro_scale_walk_per_sqrt_s**2] * 3
         )
         self._rest_r = np.eye(3) * settings.rest_bias_noise_rads**2
+        self._rest_lookback_n = round(settings.rest_lookback_s * settings.correction_rate_hz)
         self._learn_scale = settings.initial_scale_std > 0.0
         self.reset()
 
@@ -220,6 +243,12 @@ class EkfEstimator:
         self._lp_s2: list[float] | None = None
         self._lp_t = math.nan
         self._lp_coef = (1.0, 0.0, 0.0, 0.0, 0.0)
+        # Memory of the gravity low-pass (``accel_lag_model``): the same Butterworth's state on
+        # the drift integrals S = [int R dt (9), int R diag(w) dt (9), int R b dt (3),
+        # int R diag(w) k dt (3)]; X = S - lowpass(S) is the drift the filtered gravity has not
+        # seen yet.
+        self._lag_s1: np.ndarray | None = None
+        self._lag_s2: np.ndarray | None = None
         # Accumulators between corrections.
         self._acc_c = [0.0] * 9  # integral of R dt
         self._acc_d = [0.0] * 9  # integral of R diag(w) dt
@@ -236,6 +265,7 @@ class EkfEstimator:
         self._accel_lp = [0.0, 0.0, 0.0]
         self._rest_time = 0.0
         self._still_since_start = True
+        self._rest_queue: deque[tuple[float, float, float]] = deque()
         self._at_rest = False
         # Magnetometer references and disturbance state.
         self._mag_norm_ref = math.nan
@@ -472,12 +502,14 @@ class EkfEstimator:
         t = self._acc_t
         n = self._acc_n
         inv_n = 1.0 / n
-        # Propagate P over the interval: Phi = [[I, -C], [0, I]], C = int R dt.
+        # Propagate P over the interval: Phi = [[I, -C, -D], [0, I, 0], [0, 0, I]],
+        # C = int R dt, D = int R diag(w) dt.
+        cmat = np.array(self._acc_c).reshape(3, 3)
+        dmat = np.array(self._acc_d).reshape(3, 3)
         phi = self._phi
-        phi[:3, 3:6] = np.reshape(self._acc_c, (3, 3))
-        phi[:3, 3:6] *= -1.0
-        phi[:3, 6:] = np.reshape(self._acc_d, (3, 3))
-        phi[:3, 6:] *= -1.0
+        np.negative(cmat, out=phi[:3, 3:6])
+        np.negative(dmat, out=phi[:3, 6:])
+        phi[2, 6:] *= s.scale_heading_coupling
         P = phi @ self._P @ phi.T
         P += self._q_rate * t
         if s.gyro_scale_noise:
@@ -499,12 +531,29 @@ class EkfEstimator:
             ux, uy, uz = fx / norm, fy / norm, fz / norm
             h = np.zeros((2, _N))
             h[0, 1], h[0, 2], h[1, 0], h[1, 2] = uz, -uy, -uz, ux
+            yx, yy = -ux, -uy
+            if s.accel_lag_model:
+                # The filtered gravity sees the error of the past: e_seen = e + X_C (b + db)
+                # - X_N (+ the same for the scale factors). The known part is removed from the
+                # innovation, the unknown part enters the bias and scale columns.
+                b_now, k_now = np.array(self._b), np.array(self._k)
+                x = self._lag_step(cmat, dmat, b_now, k_now)
+                ht = h[:, :3]
+                xc = x[:9].reshape(3, 3)
+                h[:, 3:6] = ht @ xc
+                known = xc @ b_now - x[18:21]
+                if self._learn_scale:
+                    xd = x[9:18].reshape(3, 3)
+                    h[:, 6:] = ht @ xd
+                    known += xd @ k_now - x[21:24]
+                zx, zy = (ht @ known).tolist()
+                yx -= zx
+                yy -= zy
             ph = P @ h.T
             (s00, s01), (_, s11) = (h @ ph).tolist()
             dev = self._acc_norm_dev * inv_n / STANDARD_GRAVITY_MPS2
             sigma = s.accel_noise_rad * (1.0 + s.accel_norm_weight * dev)
             r = sigma * sigma
-            yx, yy = -ux, -uy
             a00, a11 = s00 + r, s11 + r
             det = a00 * a11 - s01 * s01
             d2 = (a11 * yx * yx - 2.0 * s01 * yx * yy + a00 * yy * yy) / det
@@ -550,11 +599,17 @@ class EkfEstimator:
             ikh = self._eye - k @ h
             P = ikh @ P @ ikh.T + (k @ k.T) * r  # Joseph form: valid for the constrained gain
 
-        # Rest: the mean gyro reading is the bias; velocity is zero.
+        # Rest: the mean gyro reading is the bias (``rest_lookback_s`` late); velocity is zero.
+        queue = self._rest_queue
         if self._at_rest:
             g = self._acc_g
+            queue.append((g[0] * inv_n, g[1] * inv_n, g[2] * inv_n))
+        else:
+            queue.clear()
+        if len(queue) > self._rest_lookback_n:
+            gx, gy, gz = queue.popleft()
             b = self._b
-            y = np.array([g[0] * inv_n - b[0], g[1] * inv_n - b[1], g[2] * inv_n - b[2]]) - dx[3:6]
+            y = np.array([gx - b[0], gy - b[1], gz - b[2]]) - dx[3:6]
             sm = P[3:6, 3:6] + self._rest_r
             k = np.linalg.solve(sm, P[3:6, :]).T  # N x 3
             dx += k @ y
@@ -608,6 +663,30 @@ class EkfEstimator:
             out.append(o)
         self._a_lpf = (out[0], out[1], out[2])
         return self._a_lpf
+
+    def _lag_step(
+        self, cmat: np.ndarray, dmat: np.ndarray, b: np.ndarray, k: np.ndarray
+    ) -> np.ndarray:
+        """Advance the low-pass on the drift integrals S by this interval (``cmat`` = int R dt,
+        ``dmat`` = int R diag(w) dt, with the nominal bias ``b`` and scale errors ``k`` in force
+        over it), with the gravity filter's coefficients, set by ``_lowpass`` for the interval;
+        returns X = S - lowpass(S).
+
+        The filter state is kept relative to the current S (S is re-based to 0 after every step,
+        which unit DC gain makes exact), so nothing grows with the run's length.
+        """
+        inc = np.concatenate((cmat.ravel(), dmat.ravel(), cmat @ b, dmat @ k))
+        s1, s2 = self._lag_s1, self._lag_s2
+        if s1 is None or s2 is None:
+            # Start in steady state at the first interval, as the gravity filter does.
+            self._lag_s1 = np.zeros(24)
+            self._lag_s2 = np.zeros(24)
+            return self._lag_s1.copy()
+        b0, b1, b2, a1, a2 = self._lp_coef
+        out = b0 * inc + s1
+        self._lag_s1 = b1 * inc - a1 * out + s2 - (1.0 - b0) * inc
+        self._lag_s2 = b2 * inc - a2 * out - (b2 - a2) * inc
+        return inc - out
 
     def _compass(
         self, mx: float, my: float, mz: float, t: float, P: np.ndarray, dx: np.ndarray

@@ -123,7 +123,7 @@ def test_tumble_attitude_tracks_truth():
         est.update(gyro, accel, mag, DT)
         if truth.time_s > 5.0:
             errs.append(math.degrees(Q.angle_between(est.quaternion, truth.quaternion)))
-    assert math.sqrt(np.mean(np.square(errs))) < 1.0
+    assert math.sqrt(np.mean(np.square(errs))) < 0.5
 
 
 def test_magnetic_disturbance_is_rejected_and_never_tilts():
@@ -251,32 +251,77 @@ def test_reset_and_estimate_snapshot():
     assert np.all(est.position == 0)
 
 
-def test_learns_gyro_scale_factors_when_asked():
-    """An uncalibrated MPU-9250 gyro is off by up to 3 % in scale: with scale learning on, the
-    filter finds the errors while tumbling and tracks attitude closely; with it off, it cannot."""
+def test_learns_gyro_scale_factors_through_the_lagged_gravity():
+    """An uncalibrated MPU-9250 gyro is off by up to 3 % in scale. The default filter finds the
+    errors while tumbling; it needs the low-pass memory in the gravity model to get them right,
+    and without scale states it cannot follow the attitude as closely."""
     errors = dataclasses.replace(
         PERFECT_DEVICE, gyro_scale_error=(0.02, -0.015, 0.01), gyro_bias_rads=(0.01, 0.0, -0.005)
     )
     data = simulate("tumble", 90.0, errors)
+    from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
+
+    body_scale = np.abs(rotation_matrix(DEFAULT_BOARD_ORIENTATION)) @ np.array(
+        errors.gyro_scale_error
+    )
     results = {}
-    for std in (0.0, 0.02):
+    for label, overrides in (
+        ("default", {}),
+        ("no lag model", {"accel_lag_model": False}),
+        ("no scale states", {"initial_scale_std": 0.0}),
+    ):
         est = EkfEstimator(
-            rate_hz=RATE,
-            initial_scale_std=std,
-            gyro_noise_tilt_factor=1.0,
-            declination_rad=math.radians(DEFAULT_FIELD.declination_deg),
+            rate_hz=RATE, declination_rad=math.radians(DEFAULT_FIELD.declination_deg), **overrides
         )
         errs = []
         for gyro, accel, mag, truth in data:
             est.update(gyro, accel, mag, DT)
             if truth.time_s > 60.0:
                 errs.append(math.degrees(Q.angle_between(est.quaternion, truth.quaternion)))
-        results[std] = (math.sqrt(np.mean(np.square(errs))), est.gyro_scale_error)
-    from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
+        scale_error = np.abs(est.gyro_scale_error - body_scale).max()
+        results[label] = (math.sqrt(np.mean(np.square(errs))), scale_error)
+    assert results["default"][1] < 0.002
+    assert results["no lag model"][1] > 2 * results["default"][1]
+    assert results["no scale states"][1] == pytest.approx(0.02)  # stays at 1: the full error
+    assert results["default"][0] < 0.5
+    assert results["default"][0] < 0.5 * results["no scale states"][0]
 
-    body_scale = np.abs(rotation_matrix(DEFAULT_BOARD_ORIENTATION)) @ np.array(
-        errors.gyro_scale_error
-    )
-    assert np.abs(results[0.02][1] - body_scale).max() < 0.01
-    assert np.all(results[0.0][1] == 0.0)
-    assert results[0.02][0] < 0.8 * results[0.0][0]
+
+def test_lag_model_is_the_lowpass_memory_of_the_drift_integrals():
+    """Reference check: X = S - lowpass(S) for the cumulative drift integrals S, against the
+    Butterworth difference equation written out (direct form I, steady start)."""
+    rng = np.random.default_rng(3)
+    est = EkfEstimator(rate_hz=RATE, accel_tau_s=0.7)
+    t = 0.04
+    est._lowpass(0.0, 0.0, -G, t)  # sets the coefficients for intervals of t
+    b0, b1, b2, a1, a2 = est._lp_coef
+    total = np.zeros(24)
+    xs, got = [], []
+    for _ in range(300):
+        est._acc_c = (rng.standard_normal(9) * t).tolist()
+        est._acc_d = (rng.standard_normal(9) * t).tolist()
+        est._b = (rng.standard_normal(3) * 0.01).tolist()
+        est._k = (rng.standard_normal(3) * 0.01).tolist()
+        c, d = np.reshape(est._acc_c, (3, 3)), np.reshape(est._acc_d, (3, 3))
+        b, k = np.array(est._b), np.array(est._k)
+        total = total + np.concatenate([est._acc_c, est._acc_d, c @ b, d @ k])
+        xs.append(total)
+        got.append(est._lag_step(c, d, b, k))
+    x = np.array(xs)
+    y = np.empty_like(x)
+    for n in range(len(x)):
+        xm1, xm2 = x[max(n - 1, 0)], x[max(n - 2, 0)]
+        ym1 = y[n - 1] if n >= 1 else x[0]
+        ym2 = y[n - 2] if n >= 2 else x[0]
+        y[n] = b0 * x[n] + b1 * xm1 + b2 * xm2 - a1 * ym1 - a2 * ym2
+    np.testing.assert_allclose(np.array(got), x - y, atol=1e-9)
+
+
+def test_slow_start_of_motion_is_not_learned_as_bias():
+    """The tumble starts lying still, then picks up smoothly: the first seconds of turning stay
+    below any rest threshold on the rate. They must end the rest, not teach the bias."""
+    est = EkfEstimator(rate_hz=RATE)
+    for gyro, accel, _, _ in simulate("tumble", 8.0, PERFECT_DEVICE):
+        est.update(gyro, accel, None, DT)
+    assert np.abs(est.gyro_bias).max() < 0.05 * DEG
+    assert not est.at_rest
