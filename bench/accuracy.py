@@ -39,6 +39,12 @@ Two parts:
    seen from above). An estimator of ours that does not take ``declination_rad`` is treated the
    same way and noted.
 
+3. **Targets** for ``ekf``, each judged against its limit from the same run: BROAD mean 9D
+   total and 9D/6D inclination at most VQF full's, streaming cost at most a third of ahrs
+   Madgwick's, simulator ``tumble`` attitude RMSE under 1 deg and ``still`` position drift under
+   5 cm. A target whose inputs the run did not produce (no BROAD, a peer not installed, a
+   scenario not run) says so instead of a verdict.
+
 Peers whose package is missing are listed as "(not installed: pip install '.[bench]')".
 """
 
@@ -47,7 +53,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -220,8 +226,39 @@ def _finite_mean(values: Sequence[float]) -> float:
     return float(np.mean(finite)) if finite else math.nan
 
 
+@dataclass(frozen=True)
+class BroadSummary:
+    """One estimator over all trials: the dataset's score (mean of the per-trial RMSEs, deg)
+    and the streaming cost (us per sample)."""
+
+    total_deg: float
+    heading_deg: float
+    inclination_deg: float
+    inclination_6d_deg: float
+    us_per_sample_9d: float
+    us_per_sample_6d: float
+    samples: int
+
+
+def broad_summary(results: Sequence[TrialResult]) -> dict[str, BroadSummary]:
+    out = {}
+    for name in dict.fromkeys(r.estimator for r in results):
+        mine = [r for r in results if r.estimator == name]
+        samples = sum(r.samples for r in mine)
+        out[name] = BroadSummary(
+            _finite_mean([r.rmse_9d.total_deg for r in mine]),
+            _finite_mean([r.rmse_9d.heading_deg for r in mine]),
+            _finite_mean([r.rmse_9d.inclination_deg for r in mine]),
+            _finite_mean([r.inclination_6d_deg for r in mine]),
+            1e6 * sum(r.seconds_9d for r in mine) / samples,
+            1e6 * sum(r.seconds_6d for r in mine) / samples,
+            samples,
+        )
+    return out
+
+
 def broad_tables(results: Sequence[TrialResult], notes: Sequence[str]) -> list[Table]:
-    order = list(dict.fromkeys(r.estimator for r in results))
+    summary = broad_summary(results)
     headers = ["trial", "estimator", "9D total", "9D heading", "9D incl", "6D incl"]
     rows = []
     for r in results:
@@ -237,28 +274,22 @@ def broad_tables(results: Sequence[TrialResult], notes: Sequence[str]) -> list[T
         )
     speed_rows = []
     mean_notes = []
-    for name in order:
+    for name, m in summary.items():
+        means = (m.total_deg, m.heading_deg, m.inclination_deg, m.inclination_6d_deg)
+        rows.append(["mean", name] + [_fmt(v, 3) for v in means])
         mine = [r for r in results if r.estimator == name]
-        columns = {
-            "9D total": [r.rmse_9d.total_deg for r in mine],
-            "9D heading": [r.rmse_9d.heading_deg for r in mine],
-            "9D incl": [r.rmse_9d.inclination_deg for r in mine],
-            "6D incl": [r.inclination_6d_deg for r in mine],
-        }
-        rows.append(["mean", name] + [_fmt(_finite_mean(v), 3) for v in columns.values()])
         unscored = sorted({r.trial for r in mine for v in _scores(r) if not math.isfinite(v)})
         if unscored:
             mean_notes.append(
                 f"{name}: the mean leaves out trials without a score (no movement samples with "
                 f"truth and estimate): {', '.join(unscored)}"
             )
-        samples = sum(r.samples for r in mine)
         speed_rows.append(
             [
                 name,
-                _fmt(1e6 * sum(r.seconds_9d for r in mine) / samples, 1),
-                _fmt(1e6 * sum(r.seconds_6d for r in mine) / samples, 1),
-                str(samples),
+                _fmt(m.us_per_sample_9d, 1),
+                _fmt(m.us_per_sample_6d, 1),
+                str(m.samples),
             ]
         )
     n_trials = len({r.trial for r in results})
@@ -462,6 +493,102 @@ def sim_table(results: Sequence[SimResult], duration_s: float, notes: Sequence[s
     )
 
 
+# --- targets -------------------------------------------------------------------------------------
+
+TARGET_ESTIMATOR = "ekf"
+"""The estimator the targets are about (the bridge's default)."""
+REFERENCE_PEER = "vqf"
+SPEED_PEER = "madgwick"
+SPEED_FACTOR = 3.0
+"""Streaming cost target: at most 1/SPEED_FACTOR of the SPEED_PEER's, same run."""
+TUMBLE_MAX_DEG = 1.0
+STILL_MAX_DRIFT_M = 0.05
+STILL_DRIFT_SECONDS = 60.0
+
+
+def _verdict(value: float, limit: float, strict: bool = False) -> str:
+    if not (math.isfinite(value) and math.isfinite(limit)):
+        return "not measured"
+    ok = value < limit if strict else value <= limit
+    return "met" if ok else "MISSED"
+
+
+def targets_table(
+    summary: dict[str, BroadSummary] | None,
+    sim_results: Sequence[SimResult] | None,
+    sim_duration_s: float,
+    broad_skipped: str,
+) -> Table:
+    """The issue's targets for ``TARGET_ESTIMATOR``, each against its limit from the same run;
+    a target whose inputs this run did not produce says why instead of a verdict."""
+    rows: list[list[str]] = []
+    me = TARGET_ESTIMATOR
+
+    def missing(what: str) -> list[str]:
+        return ["-", "-", f"not measured: {what}"]
+
+    broad_targets = (
+        ("BROAD mean 9D total <= vqf's", "total_deg", REFERENCE_PEER, 1.0, 3),
+        ("BROAD mean 9D inclination <= vqf's", "inclination_deg", REFERENCE_PEER, 1.0, 3),
+        ("BROAD mean 6D inclination <= vqf's", "inclination_6d_deg", REFERENCE_PEER, 1.0, 3),
+        (
+            f"streaming cost 9D <= 1/{SPEED_FACTOR:g} of {SPEED_PEER}'s (us/sample)",
+            "us_per_sample_9d",
+            SPEED_PEER,
+            1.0 / SPEED_FACTOR,
+            1,
+        ),
+    )
+    for label, field, peer, factor, digits in broad_targets:
+        if summary is None:
+            rows.append([label, *missing(broad_skipped)])
+        elif me not in summary or peer not in summary:
+            absent = me if me not in summary else peer
+            rows.append([label, *missing(f"{absent} was not run")])
+        else:
+            value = getattr(summary[me], field)
+            limit = factor * getattr(summary[peer], field)
+            rows.append([label, _fmt(value, digits), _fmt(limit, digits), _verdict(value, limit)])
+
+    def sim_row(
+        label: str, scenario: str, limit: float, digits: int, pick: Callable[[SimResult], float]
+    ) -> None:
+        found = [r for r in sim_results or () if r.scenario == scenario and r.estimator == me]
+        if not found:
+            rows.append([label, *missing(f"scenario {scenario} with {me} was not run")])
+            return
+        value = float(pick(found[0]))
+        rows.append([label, _fmt(value, digits), _fmt(limit, digits), _verdict(value, limit, True)])
+
+    sim_row(
+        f"simulator tumble attitude RMSE < {TUMBLE_MAX_DEG:g} deg",
+        "tumble",
+        TUMBLE_MAX_DEG,
+        2,
+        lambda r: r.rmse.total_deg,
+    )
+    sim_row(
+        f"simulator still position drift < {STILL_MAX_DRIFT_M:g} m over {sim_duration_s:g} s",
+        "still",
+        STILL_MAX_DRIFT_M,
+        3,
+        lambda r: r.final_drift_m,
+    )
+    notes = []
+    if sim_results and sim_duration_s != STILL_DRIFT_SECONDS:
+        notes.append(
+            f"The drift target is for {STILL_DRIFT_SECONDS:g} s; this run lasted "
+            f"{sim_duration_s:g} s per scenario."
+        )
+    return Table(
+        f"Targets for {me} (limits from this same run)",
+        ["target", "measured", "limit", "verdict"],
+        rows,
+        notes,
+        left_columns=1,
+    )
+
+
 # --- command line --------------------------------------------------------------------------------
 
 
@@ -522,6 +649,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if folder is None and not args.no_broad and DEFAULT_BROAD.is_dir():
         folder = DEFAULT_BROAD
     tables: list[Table] = []
+    summary: dict[str, BroadSummary] | None = None
+    broad_skipped = "BROAD was skipped (--no-broad)"
+    sim_results: list[SimResult] | None = None
     if folder is not None:
         try:
             trials = broad.load_trials(folder)
@@ -537,7 +667,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         results = run_broad(trials, estimators, peer_names)
         tables += broad_tables(results, peer_notes)
+        summary = broad_summary(results)
     elif not args.no_broad:
+        broad_skipped = f"no BROAD data (give --broad; get {broad.WHERE_TO_GET})"
         print(
             f"BROAD: no data at {DEFAULT_BROAD} and no --broad given; simulator only "
             f"(get {broad.WHERE_TO_GET})",
@@ -550,6 +682,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             run = simulate(name, args.sim_duration)
             sim_results += run_sim(run, estimators, peer_names)
         tables.append(sim_table(sim_results, args.sim_duration, peer_notes))
+    targets = targets_table(summary, sim_results, args.sim_duration, broad_skipped)
+    if args.quick and summary is not None:
+        targets.notes.append("--quick: the BROAD targets are for whole trials; these are not.")
+    tables.append(targets)
     for i, table in enumerate(tables):
         if i:
             print()

@@ -394,6 +394,10 @@ def test_main_on_a_tiny_broad_like_folder(
         assert re.search(rf"^tumble\s+{re.escape(c)}(\s+{NUMBER}){{5}}$", sim, re.M), c
     for c in INSTALLED_PEERS:
         assert re.search(rf"^tumble\s+{re.escape(c)}(\s+{NUMBER}){{3}}\s+-\s+-$", sim, re.M), c
+    targets = out.split("Targets for ekf")[1]
+    assert re.search(
+        r"^simulator tumble attitude RMSE < 1 deg\s+\d+\.\d\d\s+1\.00\s+", targets, re.M
+    )
 
 
 def test_markdown_tables_and_a_missing_peer(
@@ -424,3 +428,36 @@ def test_unknown_names_are_rejected(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         accuracy.main(["--peers", "vqf,xsens", "--sim", "none"])
     assert "unknown peer(s) xsens" in capsys.readouterr().err
+
+
+def test_targets_judge_against_the_same_run_and_say_what_was_not_measured() -> None:
+    def summary(total: float, incl: float, us: float) -> accuracy.BroadSummary:
+        return accuracy.BroadSummary(total, total, incl, incl, us, us, 1000)
+
+    def sim(scenario: str, total: float, drift: float = 0.0) -> accuracy.SimResult:
+        rmse = broad.Rmse(total, total, total)
+        return accuracy.SimResult(scenario, "ekf", rmse, drift, drift, True)
+
+    runs = {"ekf": summary(2.0, 0.8, 10.0), "vqf": summary(2.4, 0.7, 1.0)}
+    runs["madgwick"] = summary(6.0, 2.0, 29.0)
+    table = accuracy.targets_table(runs, [sim("tumble", 0.4), sim("still", 0.0, 0.06)], 60.0, "")
+    verdicts = {row[0].split(" <")[0]: row[3] for row in table.rows}
+    assert verdicts == {
+        "BROAD mean 9D total": "met",
+        "BROAD mean 9D inclination": "MISSED",  # 0.8 > vqf's 0.7
+        "BROAD mean 6D inclination": "MISSED",
+        "streaming cost 9D": "MISSED",  # 10 us > 29 / 3
+        "simulator tumble attitude RMSE": "met",
+        "simulator still position drift": "MISSED",  # 6 cm
+    }
+    assert not table.notes
+
+    nothing = accuracy.targets_table(None, [], 20.0, "BROAD was skipped (--no-broad)")
+    assert [row[3] for row in nothing.rows[:4]] == [
+        "not measured: BROAD was skipped (--no-broad)"
+    ] * 4
+    assert nothing.rows[4][3] == "not measured: scenario tumble with ekf was not run"
+    no_peer = accuracy.targets_table({"ekf": runs["ekf"]}, None, 60.0, "")
+    assert no_peer.rows[0][3] == "not measured: vqf was not run"
+    short = accuracy.targets_table(None, [sim("still", 0.0, 0.0)], 20.0, "skipped")
+    assert "this run lasted 20 s" in short.notes[0]
