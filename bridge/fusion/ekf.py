@@ -87,6 +87,11 @@ class EkfSettings:
     """Share of the scale-factor uncertainty carried into heading uncertainty. 0: the compass is
     not trusted more for it (see ``gyro_scale_noise_heading_factor``); the learned scale factors
     still correct heading, through the rates."""
+    scale_min_turn_rad: float = 0.2
+    """Gravity corrects an axis' scale factor only while the low-pass memory holds at least this
+    much rotation of that axis about a horizontal axis (rad: the gravity innovation per unit
+    scale error). A scale error shows in tilt only through such rotation; a robot turning on the
+    level gives none, and the innovation's other errors would be taken for scale."""
     scale_learning_max_accel_dev: float = 0.02
     """Gyro scale factors are corrected only while | |a| - g | / g stays below this."""
     max_scale_error: float = 0.03
@@ -587,6 +592,12 @@ class EkfEstimator:
             k = ph @ sinv
             if gated:
                 k[3:] = 0.0  # an implausible innovation teaches the slow states nothing
+            if self._learn_scale:
+                # Gravity sees a scale error only through rotation about a horizontal axis
+                # (``scale_min_turn_rad``).
+                hk = h[:, 6:]
+                weak = hk[0] * hk[0] + hk[1] * hk[1] < s.scale_min_turn_rad**2
+                k[6:][weak] = 0.0
             if dev > s.scale_learning_max_accel_dev:
                 # The specific force departs from g: linear or centripetal acceleration, which
                 # looks like a rate error; the scale factors learn only from clean gravity.

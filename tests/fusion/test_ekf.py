@@ -325,3 +325,20 @@ def test_slow_start_of_motion_is_not_learned_as_bias():
         est.update(gyro, accel, None, DT)
     assert np.abs(est.gyro_bias).max() < 0.05 * DEG
     assert not est.at_rest
+
+
+def test_turning_on_the_level_teaches_no_scale_factor():
+    """A robot that only turns about the vertical gives gravity nothing to see a scale error by;
+    the filter must not take the motion's other errors for one (it did: -0.25 % in 4 minutes,
+    growing without bound, with the heading error after it)."""
+    data = simulate("smr-square", 240.0, PERFECT_DEVICE)
+    results = {}
+    for label, overrides in (("default", {}), ("no observability gate", {"scale_min_turn_rad": 0})):
+        est = EkfEstimator(
+            rate_hz=RATE, declination_rad=math.radians(DEFAULT_FIELD.declination_deg), **overrides
+        )
+        for gyro, accel, mag, _ in data:
+            est.update(gyro, accel, mag, DT)
+        results[label] = np.abs(est.gyro_scale_error).max()
+    assert results["default"] < 0.0003
+    assert results["no observability gate"] > 0.001
