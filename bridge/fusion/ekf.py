@@ -30,151 +30,44 @@ Corrections, at ``correction_rate_hz`` (25 Hz)
       int R diag(w) dt) gives the bias and scale-factor columns of the Jacobian, and the drift the
       nominal bias and scale already explain is taken out of the innovation. Without it the slow
       states learn from a measurement that lags by ``accel_tau_s``, and scale factors come out
-      wrong.
+      wrong. A scale factor learns from gravity only after rotation about a horizontal axis
+      (``scale_min_turn_rad``): turning about the vertical shows no scale error in tilt.
     - magnetometer: the field rotated into the earth frame gives a heading innovation only; the
       gain rows of the tilt errors are zeroed, so the compass never tilts the estimate. The field's
       norm and dip angle are checked against references learned online; a disturbed field is
       rejected, a disturbance that stays steady for ``mag_new_reference_s`` becomes the new
-      reference, and after a disturbance the heading is pulled back at a faster rate for a while.
-    - rest: when gyro and accelerometer have been steady for ``rest_min_s``, the mean gyro reading
-      is a direct measurement of the bias (sharpening it fast), and the velocity is zero (ZUPT),
-      which bounds position whenever the device stops. The bias is also learned without a
-      magnetometer: from rest and from the gravity corrections through the P correlations.
+      reference, and after a disturbance the heading is pulled back at a faster rate for a while
+      (``bridge.fusion.field_reference``).
+    - rest (``bridge.fusion.rest``): when gyro and accelerometer have been steady for
+      ``rest_min_s``, the mean gyro reading is a direct measurement of the bias (sharpening it
+      fast; each interval's mean is used ``rest_lookback_s`` late, once the rest has outlasted
+      it), and the velocity is zero (ZUPT), which bounds position whenever the device stops.
+      The bias is also learned without a magnetometer: from rest and from the gravity
+      corrections through the P correlations.
 
-All parameters live in ``EkfSettings`` (units in the names); ``DEFAULT_EKF_SETTINGS`` is the one
-set used everywhere, tuned once on the BROAD trials for all of them.
+All parameters live in ``EkfSettings`` (``bridge.fusion.ekf_settings``, units in the names);
+``DEFAULT_EKF_SETTINGS`` is the one set used everywhere, tuned once on the BROAD trials for all
+of them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
 from bridge import quaternion as Q
+from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
+from bridge.fusion.field_reference import FieldReference
+from bridge.fusion.rest import RestDetector
 from bridge.fusion.tilt import magnetic_heading
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
 
-_DEG = math.pi / 180.0
+__all__ = ["DEFAULT_EKF_SETTINGS", "EkfEstimator", "EkfSettings"]
+
 _N = 9
 """Error-state size: attitude (3, earth frame), gyro bias (3), gyro scale factors (3)."""
-
-
-@dataclass(frozen=True)
-class EkfSettings:
-    """Parameters of the ``ekf`` estimator (all SI; angles in rad)."""
-
-    gyro_noise_rads_per_sqrt_hz: float = 0.0008
-    """Gyro white noise density driving the attitude covariance (includes unmodelled errors)."""
-    gyro_noise_tilt_factor: float = 0.4
-    """Factor on the gyro noise for the two tilt axes (the heading axis takes it as is)."""
-    gyro_scale_noise: float = 0.003
-    """Relative gyro error that grows with the rate (misalignment, what the scale-factor states do
-    not catch), as noise."""
-    gyro_scale_noise_heading_factor: float = 0.0
-    """Share of that noise given to heading: the compass corrects heading slowly on purpose, as
-    it is the less trustworthy reference during fast motion."""
-    initial_scale_std: float = 0.0015
-    """Uncertainty of each gyro axis' scale factor at start; 0 keeps the scale factors fixed at 1.
-    The MPU-9250's tolerance is +/-3 %, yet a small prior is what works: the scale factors are
-    learned from gravity over many turns (within 0.2 % in a minute of tumbling), and a wide prior
-    lets a factory-calibrated IMU's scale wander on errors of other origin."""
-    gyro_scale_walk_per_sqrt_s: float = 1e-6
-    scale_heading_coupling: float = 0.0
-    """Share of the scale-factor uncertainty carried into heading uncertainty. 0: the compass is
-    not trusted more for it (see ``gyro_scale_noise_heading_factor``); the learned scale factors
-    still correct heading, through the rates."""
-    scale_min_turn_rad: float = 0.2
-    """Gravity corrects an axis' scale factor only while the low-pass memory holds at least this
-    much rotation of that axis about a horizontal axis (rad: the gravity innovation per unit
-    scale error). A scale error shows in tilt only through such rotation; a robot turning on the
-    level gives none, and the innovation's other errors would be taken for scale."""
-    scale_learning_max_accel_dev: float = 0.02
-    """Gyro scale factors are corrected only while | |a| - g | / g stays below this."""
-    max_scale_error: float = 0.03
-    """Scale-factor estimates are clamped to +/- this fraction (the MPU-9250's tolerance)."""
-    gyro_bias_walk_rads_per_sqrt_s: float = 2e-5
-    """Gyro bias random walk."""
-    initial_bias_std_rads: float = 1.0 * _DEG
-    """Uncertainty of the gyro bias at start (uncalibrated MEMS gyros: about 1 deg/s)."""
-    initial_tilt_std_rad: float = 2.0 * _DEG
-    initial_heading_std_rad: float = 10.0 * _DEG
-    correction_rate_hz: float = 25.0
-    """How often the corrections run; prediction runs at every sample."""
-
-    accel_tau_s: float = 2.5
-    """Time constant of the earth-frame low-pass of the specific force used as gravity."""
-    accel_noise_rad: float = 0.001
-    """Noise of the filtered gravity direction as a measurement of tilt."""
-    accel_norm_weight: float = 0.0
-    """Noise inflation per relative departure of |a| from g: sigma *= 1 + w * | |a|/g - 1 |."""
-    accel_lag_model: bool = True
-    """Model the low-pass's memory in the gravity update: the filtered gravity shows the attitude
-    error averaged over the last ``accel_tau_s`` or so, and that error differs from today's by the
-    bias and scale-factor drift since. Without it, those states learn from a measurement that
-    lags by seconds."""
-    accel_corrects_heading: bool = False
-    """Let the gravity update correct heading through the covariance correlations."""
-    accel_reset_s: float = 2.0
-    """Gravity innovations implausible for this long widen the tilt uncertainty instead."""
-    accel_gate: float = 9.0
-    """Mahalanobis distance squared above which the gravity innovation is down-weighted."""
-
-    mag_noise_rad: float = 0.1
-    """Noise of the compass heading innovation."""
-    mag_norm_tolerance: float = 0.1
-    """A field whose norm departs from the reference by more than this fraction is disturbed."""
-    mag_dip_tolerance_rad: float = 10.0 * _DEG
-    """A field whose dip angle departs from the reference by more than this is disturbed."""
-    mag_reference_settle_s: float = 5.0
-    """For this long after start, the field references follow the field with a 1 s time
-    constant and nothing counts as disturbed (the start-up tilt may still be settling)."""
-    mag_reference_tau_s: float = 30.0
-    """Time constant with which the field references follow an undisturbed field."""
-    mag_new_reference_s: float = 20.0
-    """A disturbance that stays steady this long while the device turns is taken as the new
-    normal field (a field that keeps its norm and dip while turning is not a magnet that moves
-    with the device)."""
-    mag_new_reference_min_rate_rads: float = 20.0 * _DEG
-    """Only time spent turning faster than this counts towards a new reference."""
-    mag_min_undisturbed_s: float = 0.5
-    """After a disturbance, the field must look normal this long before it is used again."""
-    mag_recovery_s: float = 10.0
-    """After a disturbance, the compass noise is reduced for this long to pull heading back."""
-    mag_recovery_factor: float = 0.3
-    """Compass noise factor during recovery."""
-    mag_corrects_bias: bool = False
-    """Let heading innovations correct the gyro bias (its vertical part is observable only so)."""
-    mag_gate: float = 16.0
-    """Heading innovations beyond this Mahalanobis distance squared are rejected."""
-    mag_gate_agreement_rad: float = 5.0 * _DEG
-    mag_gate_reset_s: float = 10.0
-    """Rejected heading innovations that agree within ``mag_gate_agreement_rad`` for this long
-    mean the heading is off, not the field: the heading is re-anchored to the compass."""
-    declination_rad: float = 0.0
-    """Magnetic declination, east positive: yaw is from true north."""
-
-    rest_gyro_threshold_rads: float = 2.0 * _DEG
-    rest_accel_threshold_mps2: float = 0.5
-    rest_min_s: float = 1.5
-    rest_filter_tau_s: float = 0.5
-    rest_bias_noise_rads: float = 0.02 * _DEG
-    """Noise of the mean gyro reading at rest as a measurement of the bias."""
-    rest_lookback_s: float = 0.5
-    """The mean gyro of an interval at rest teaches the bias only once the rest has lasted this
-    much longer: the first moments of a slow, smooth start of motion stay below any threshold on
-    the rate, and would otherwise be learned as bias."""
-
-    accel_noise_mps2_per_sqrt_hz: float = 0.05
-    """Drives the velocity/position covariance (accelerometer and tilt errors)."""
-    zupt_noise_mps: float = 0.005
-    """Noise of the zero-velocity measurement at rest."""
-
-
-DEFAULT_EKF_SETTINGS = EkfSettings()
 
 
 def _floats3(v: object, label: str) -> list[float]:
@@ -221,7 +114,6 @@ class EkfEstimator:
             + [settings.gyro_scale_walk_per_sqrt_s**2] * 3
         )
         self._rest_r = np.eye(3) * settings.rest_bias_noise_rads**2
-        self._rest_lookback_n = round(settings.rest_lookback_s * settings.correction_rate_hz)
         self._learn_scale = settings.initial_scale_std > 0.0
         self.reset()
 
@@ -265,24 +157,11 @@ class EkfEstimator:
         self._acc_nm = 0
         self._acc_norm_dev = 0.0  # sum of | |f| - g |
         self._q_last_correction = self._q
-        # Rest detection.
-        self._gyro_lp = [0.0, 0.0, 0.0]
-        self._accel_lp = [0.0, 0.0, 0.0]
-        self._rest_time = 0.0
-        self._still_since_start = True
-        self._rest_queue: deque[tuple[float, float, float]] = deque()
-        self._at_rest = False
+        self._rest = RestDetector(s)
         # Magnetometer references and disturbance state.
-        self._mag_norm_ref = math.nan
-        self._mag_dip_ref = math.nan
-        self._mag_ref_age = 0.0
+        self._field = FieldReference(s)
         self._accel_gated_s = 0.0
-        self._mag_disturbed_time = 0.0
-        self._mag_undisturbed_time = 0.0
         self._mag_gated_since: tuple[float, float] | None = None
-        self._mag_candidate: tuple[float, float] | None = None
-        self._mag_recovery_left = 0.0
-        self._mag_disturbed = False
         self._last_mag: list[float] | None = None
         self._last_accel = [0.0, 0.0, -STANDARD_GRAVITY_MPS2]
         self._use_mag_seen = False
@@ -376,7 +255,7 @@ class EkfEstimator:
         fn = r00 * ax + r01 * ay + r02 * az
         fe = r10 * ax + r11 * ay + r12 * az
         fd = r20 * ax + r21 * ay + r22 * az
-        self._detect_rest(gx, gy, gz, ax, ay, az, fn, fe, fd + STANDARD_GRAVITY_MPS2, dt)
+        self._rest.update(gx, gy, gz, ax, ay, az, fn, fe, fd + STANDARD_GRAVITY_MPS2, dt)
         acc_a = self._acc_a
         acc_a[0] += fn
         acc_a[1] += fe
@@ -456,49 +335,6 @@ class EkfEstimator:
             [s.initial_tilt_std_rad**2, s.initial_tilt_std_rad**2, heading_std**2]
         )
         self._initialised = True
-
-    def _detect_rest(
-        self,
-        gx: float,
-        gy: float,
-        gz: float,
-        ax: float,
-        ay: float,
-        az: float,
-        ln: float,
-        le: float,
-        ld: float,
-        dt: float,
-    ) -> None:
-        """Rest: low-passed gyro small, accelerometer steady, and no linear acceleration
-        (``ln, le, ld``: specific force in NED plus gravity). A steady push looks steady to the
-        accelerometer alone; the linear acceleration tells it apart. Constant velocity cannot be
-        told from rest by an IMU: it is taken as rest after ``rest_min_s``."""
-        s = self.settings
-        a = dt / (s.rest_filter_tau_s + dt)
-        g, f = self._gyro_lp, self._accel_lp
-        g[0] += a * (gx - g[0])
-        g[1] += a * (gy - g[1])
-        g[2] += a * (gz - g[2])
-        if self._rest_time == 0.0 and self._still_since_start and f == [0.0, 0.0, 0.0]:
-            f[0], f[1], f[2] = ax, ay, az
-        f[0] += a * (ax - f[0])
-        f[1] += a * (ay - f[1])
-        f[2] += a * (az - f[2])
-        th_g = s.rest_gyro_threshold_rads
-        th_a = s.rest_accel_threshold_mps2
-        ex, ey, ez = ax - f[0], ay - f[1], az - f[2]
-        still = (
-            g[0] * g[0] + g[1] * g[1] + g[2] * g[2] < th_g * th_g
-            and ex * ex + ey * ey + ez * ez < th_a * th_a
-            and ln * ln + le * le + ld * ld < th_a * th_a
-        )
-        if still:
-            self._rest_time += dt
-        else:
-            self._rest_time = 0.0
-            self._still_since_start = False
-        self._at_rest = still and (self._rest_time >= s.rest_min_s or self._still_since_start)
 
     # ------------------------------------------------------------------------ corrections
 
@@ -580,7 +416,7 @@ class EkfEstimator:
                     P[1, 1] += s.initial_tilt_std_rad**2
                     ph = P @ h.T
                     (s00, s01), (_, s11) = (h @ ph).tolist()
-                    self._mag_ref_age = 0.0  # the dip seen so far came with the wrong tilt
+                    self._field.restart_settling()  # the dip seen so far came with the wrong tilt
                 else:
                     r *= d2 / s.accel_gate
                 a00, a11 = s00 + r, s11 + r
@@ -611,14 +447,12 @@ class EkfEstimator:
             P = ikh @ P @ ikh.T + (k @ k.T) * r  # Joseph form: valid for the constrained gain
 
         # Rest: the mean gyro reading is the bias (``rest_lookback_s`` late); velocity is zero.
-        queue = self._rest_queue
-        if self._at_rest:
-            g = self._acc_g
-            queue.append((g[0] * inv_n, g[1] * inv_n, g[2] * inv_n))
-        else:
-            queue.clear()
-        if len(queue) > self._rest_lookback_n:
-            gx, gy, gz = queue.popleft()
+        g = self._acc_g
+        rest_gyro = self._rest.bias_measurement(
+            (g[0] * inv_n, g[1] * inv_n, g[2] * inv_n) if self._rest.at_rest else None
+        )
+        if rest_gyro is not None:
+            gx, gy, gz = rest_gyro
             b = self._b
             y = np.array([gx - b[0], gy - b[1], gz - b[2]]) - dx[3:6]
             sm = P[3:6, 3:6] + self._rest_r
@@ -709,7 +543,9 @@ class EkfEstimator:
         if norm <= 0.0 or horiz < 1e-9 * norm:
             return P
         dip = math.atan2(mz, horiz)
-        if not self._mag_field_ok(norm, dip, t):
+        wx, wy, wz = self._rates
+        turning = wx * wx + wy * wy + wz * wz > s.mag_new_reference_min_rate_rads**2
+        if not self._field.check(norm, dip, t, turning):
             self.counters["mag_rejected"] += 1
             return P
         # Innovation after the corrections so far (the heading part of them turns the field).
@@ -722,10 +558,7 @@ class EkfEstimator:
             P[2, 2] = s.initial_heading_std_rad**2
             self._heading_initialised = True
             return P
-        sigma = s.mag_noise_rad
-        if self._mag_recovery_left > 0.0:
-            sigma *= s.mag_recovery_factor
-            self._mag_recovery_left -= t
+        sigma = s.mag_noise_rad * self._field.noise_factor(t)
         r = sigma * sigma
         pzz = float(P[2, 2])
         # A heading innovation far beyond what the covariance allows is a field that looks normal
@@ -753,63 +586,6 @@ class EkfEstimator:
         pk = P[:, 2].copy()
         P = P - np.outer(k, pk) - np.outer(pk, k) + np.outer(k, k) * (pzz + r)
         return P
-
-    def _mag_field_ok(self, norm: float, dip: float, t: float) -> bool:
-        """Disturbance detection on the field norm and dip, against references learned online."""
-        s = self.settings
-        if math.isnan(self._mag_norm_ref):
-            self._mag_norm_ref, self._mag_dip_ref = norm, dip
-            self._mag_ref_age = 0.0
-            return True
-        if self._mag_ref_age < s.mag_reference_settle_s:
-            # A young reference follows the field quickly: the dip seen at start depends on a
-            # tilt estimate that may still be settling.
-            self._mag_ref_age += t
-            a = t / (1.0 + t)
-            self._mag_norm_ref += a * (norm - self._mag_norm_ref)
-            self._mag_dip_ref += a * (dip - self._mag_dip_ref)
-            return True
-        ok = (
-            abs(norm - self._mag_norm_ref) <= s.mag_norm_tolerance * self._mag_norm_ref
-            and abs(dip - self._mag_dip_ref) <= s.mag_dip_tolerance_rad
-        )
-        if ok:
-            self._mag_disturbed_time = 0.0
-            self._mag_candidate = None
-            if self._mag_disturbed:
-                # Passing through the normal band is not enough: it must stay there a while.
-                self._mag_undisturbed_time += t
-                if self._mag_undisturbed_time < s.mag_min_undisturbed_s:
-                    return False
-                self._mag_disturbed = False
-                self._mag_recovery_left = s.mag_recovery_s
-            a = t / (s.mag_reference_tau_s + t)
-            self._mag_norm_ref += a * (norm - self._mag_norm_ref)
-            self._mag_dip_ref += a * (dip - self._mag_dip_ref)
-            return True
-        self._mag_undisturbed_time = 0.0
-        # Disturbed: is it a new steady field?
-        self._mag_disturbed = True
-        cand = self._mag_candidate
-        steady = (
-            cand is not None
-            and abs(norm - cand[0]) <= 0.5 * s.mag_norm_tolerance * cand[0]
-            and abs(dip - cand[1]) <= 0.5 * s.mag_dip_tolerance_rad
-        )
-        if not steady:
-            self._mag_candidate = (norm, dip)
-            self._mag_disturbed_time = 0.0
-        else:
-            wx, wy, wz = self._rates
-            if wx * wx + wy * wy + wz * wz > s.mag_new_reference_min_rate_rads**2:
-                self._mag_disturbed_time += t
-            if self._mag_disturbed_time >= s.mag_new_reference_s:
-                self._mag_norm_ref, self._mag_dip_ref = norm, dip
-                self._mag_disturbed = False
-                self._mag_recovery_left = s.mag_recovery_s
-                self._mag_candidate = None
-                self._mag_disturbed_time = 0.0
-        return False
 
     def _apply(self, dx: np.ndarray) -> None:
         """Fold the error estimate into the nominal state and reset it."""
@@ -840,7 +616,7 @@ class EkfEstimator:
         pp += 2 * t * pv + t * t * vv + qa * t**3 / 3.0
         pv += t * vv + qa * t * t / 2.0
         vv += qa * t
-        if self._at_rest:
+        if self._rest.at_rest:
             r = s.zupt_noise_mps**2
             sv = vv + r
             kp, kv = pv / sv, vv / sv
@@ -889,11 +665,11 @@ class EkfEstimator:
 
     @property
     def at_rest(self) -> bool:
-        return self._at_rest
+        return self._rest.at_rest
 
     @property
     def mag_disturbed(self) -> bool:
-        return self._mag_disturbed
+        return self._field.disturbed
 
     @property
     def mag_heading(self) -> float:
@@ -933,8 +709,8 @@ class EkfEstimator:
             position_covariance=self.position_covariance,
             flags={
                 "initialised": self._initialised,
-                "at_rest": self._at_rest,
-                "mag_disturbed": self._mag_disturbed,
+                "at_rest": self._rest.at_rest,
+                "mag_disturbed": self._field.disturbed,
                 "heading_from_mag": self._heading_initialised and self._use_mag_seen,
             },
         )
