@@ -141,9 +141,9 @@ class EkfEstimator:
         self._lp_t = math.nan
         self._lp_coef = (1.0, 0.0, 0.0, 0.0, 0.0)
         # Memory of the gravity low-pass (``accel_lag_model``): the same Butterworth's state on
-        # the drift integrals S = [int R dt (9), int R diag(w) dt (9), int R b dt (3),
-        # int R diag(w) k dt (3)]; X = S - lowpass(S) is the drift the filtered gravity has not
-        # seen yet.
+        # the drift integrals S = [int R dt, int R diag(w) dt, int R b dt, int R diag(w) k dt]
+        # (3 x 8, rows in the earth frame); X = S - lowpass(S) is the drift the filtered gravity
+        # has not seen yet.
         self._lag_s1: np.ndarray | None = None
         self._lag_s2: np.ndarray | None = None
         # Accumulators between corrections.
@@ -380,13 +380,13 @@ class EkfEstimator:
                 b_now, k_now = np.array(self._b), np.array(self._k)
                 x = self._lag_step(cmat, dmat, b_now, k_now)
                 ht = h[:, :3]
-                xc = x[:9].reshape(3, 3)
+                xc = x[:, 0:3]
                 h[:, 3:6] = ht @ xc
-                known = xc @ b_now - x[18:21]
+                known = xc @ b_now - x[:, 6]
                 if self._learn_scale:
-                    xd = x[9:18].reshape(3, 3)
+                    xd = x[:, 3:6]
                     h[:, 6:] = ht @ xd
-                    known += xd @ k_now - x[21:24]
+                    known += xd @ k_now - x[:, 7]
                 zx, zy = (ht @ known).tolist()
                 yx -= zx
                 yy -= zy
@@ -515,17 +515,21 @@ class EkfEstimator:
         """Advance the low-pass on the drift integrals S by this interval (``cmat`` = int R dt,
         ``dmat`` = int R diag(w) dt, with the nominal bias ``b`` and scale errors ``k`` in force
         over it), with the gravity filter's coefficients, set by ``_lowpass`` for the interval;
-        returns X = S - lowpass(S).
+        returns X = S - lowpass(S), 3 x 8 as S.
 
         The filter state is kept relative to the current S (S is re-based to 0 after every step,
         which unit DC gain makes exact), so nothing grows with the run's length.
         """
-        inc = np.concatenate((cmat.ravel(), dmat.ravel(), cmat @ b, dmat @ k))
+        inc = np.empty((3, 8))
+        inc[:, 0:3] = cmat
+        inc[:, 3:6] = dmat
+        inc[:, 6] = cmat @ b
+        inc[:, 7] = dmat @ k
         s1, s2 = self._lag_s1, self._lag_s2
         if s1 is None or s2 is None:
             # Start in steady state at the first interval, as the gravity filter does.
-            self._lag_s1 = np.zeros(24)
-            self._lag_s2 = np.zeros(24)
+            self._lag_s1 = np.zeros((3, 8))
+            self._lag_s2 = np.zeros((3, 8))
             return self._lag_s1.copy()
         b0, b1, b2, a1, a2 = self._lp_coef
         out = b0 * inc + s1
@@ -603,6 +607,11 @@ class EkfEstimator:
                 self._lp_s1 = list(Q.rotate(dq, self._lp_s1))
                 self._lp_s2 = list(Q.rotate(dq, self._lp_s2))
                 self._a_lpf = Q.rotate(dq, self._a_lpf)
+            # So does the memory of the drift integrals (earth-frame rows).
+            if self._lag_s1 is not None and self._lag_s2 is not None:
+                rot = Q.to_matrix(dq)
+                self._lag_s1 = rot @ self._lag_s1
+                self._lag_s2 = rot @ self._lag_s2
             self._r = tuple(Q.to_matrix(self._q).ravel().tolist())
         b = self._b
         b[0] += bx

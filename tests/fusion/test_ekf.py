@@ -295,7 +295,7 @@ def test_lag_model_is_the_lowpass_memory_of_the_drift_integrals():
     t = 0.04
     est._lowpass(0.0, 0.0, -G, t)  # sets the coefficients for intervals of t
     b0, b1, b2, a1, a2 = est._lp_coef
-    total = np.zeros(24)
+    total = np.zeros((3, 8))
     xs, got = [], []
     for _ in range(300):
         est._acc_c = (rng.standard_normal(9) * t).tolist()
@@ -304,7 +304,7 @@ def test_lag_model_is_the_lowpass_memory_of_the_drift_integrals():
         est._k = (rng.standard_normal(3) * 0.01).tolist()
         c, d = np.reshape(est._acc_c, (3, 3)), np.reshape(est._acc_d, (3, 3))
         b, k = np.array(est._b), np.array(est._k)
-        total = total + np.concatenate([est._acc_c, est._acc_d, c @ b, d @ k])
+        total = total + np.column_stack([c, d, c @ b, d @ k])
         xs.append(total)
         got.append(est._lag_step(c, d, b, k))
     x = np.array(xs)
@@ -315,6 +315,14 @@ def test_lag_model_is_the_lowpass_memory_of_the_drift_integrals():
         ym2 = y[n - 2] if n >= 2 else x[0]
         y[n] = b0 * x[n] + b1 * xm1 + b2 * xm2 - a1 * ym1 - a2 * ym2
     np.testing.assert_allclose(np.array(got), x - y, atol=1e-9)
+    # Its rows live in the estimate's earth frame: an attitude correction turns them along, as
+    # it turns the filtered gravity.
+    before = est._lag_s1.copy(), est._lag_s2.copy()
+    turn = np.array([0.01, -0.02, 0.03])
+    est._apply(np.concatenate([turn, np.zeros(6)]))
+    rot = Q.to_matrix(Q.exp(tuple(turn)))
+    np.testing.assert_allclose(est._lag_s1, rot @ before[0], atol=1e-12)
+    np.testing.assert_allclose(est._lag_s2, rot @ before[1], atol=1e-12)
 
 
 def test_slow_start_of_motion_is_not_learned_as_bias():
