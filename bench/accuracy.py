@@ -257,8 +257,10 @@ def broad_summary(results: Sequence[TrialResult]) -> dict[str, BroadSummary]:
     return out
 
 
-def broad_tables(results: Sequence[TrialResult], notes: Sequence[str]) -> list[Table]:
-    summary = broad_summary(results)
+def broad_tables(
+    results: Sequence[TrialResult], summary: dict[str, BroadSummary], notes: Sequence[str]
+) -> list[Table]:
+    """Per-trial and mean accuracy, and streaming cost (``summary``: ``broad_summary(results)``)."""
     headers = ["trial", "estimator", "9D total", "9D heading", "9D incl", "6D incl"]
     rows = []
     for r in results:
@@ -528,9 +530,21 @@ def targets_table(
         return ["-", "-", f"not measured: {what}"]
 
     broad_targets = (
-        ("BROAD mean 9D total <= vqf's", "total_deg", REFERENCE_PEER, 1.0, 3),
-        ("BROAD mean 9D inclination <= vqf's", "inclination_deg", REFERENCE_PEER, 1.0, 3),
-        ("BROAD mean 6D inclination <= vqf's", "inclination_6d_deg", REFERENCE_PEER, 1.0, 3),
+        (f"BROAD mean 9D total <= {REFERENCE_PEER}'s", "total_deg", REFERENCE_PEER, 1.0, 3),
+        (
+            f"BROAD mean 9D inclination <= {REFERENCE_PEER}'s",
+            "inclination_deg",
+            REFERENCE_PEER,
+            1.0,
+            3,
+        ),
+        (
+            f"BROAD mean 6D inclination <= {REFERENCE_PEER}'s",
+            "inclination_6d_deg",
+            REFERENCE_PEER,
+            1.0,
+            3,
+        ),
         (
             f"streaming cost 9D <= 1/{SPEED_FACTOR:g} of {SPEED_PEER}'s (us/sample)",
             "us_per_sample_9d",
@@ -666,8 +680,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         results = run_broad(trials, estimators, peer_names)
-        tables += broad_tables(results, peer_notes)
         summary = broad_summary(results)
+        tables += broad_tables(results, summary, peer_notes)
     elif not args.no_broad:
         broad_skipped = f"no BROAD data (give --broad; get {broad.WHERE_TO_GET})"
         print(
