@@ -33,8 +33,9 @@ from pathlib import Path
 from bridge.protocol.binary import encode_command
 from bridge.protocol.decoder import FrameDecoder
 from bridge.records import DeviceInfo, Frame, HostCommand, HostCommandType, RawSample
+from bridge.sim.firmware import FirmwareSim, FirmwareSimSettings
+from bridge.sim.firmware_build import firmware_paths
 from bridge.sources.base import SourceError
-from bridge.sources.firmware_sim import FirmwareSim, FirmwareSimSettings, firmware_paths
 from bridge.sources.serial_port import SerialSettings, SerialSource
 
 FLASH_BYTES = 32768
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     usable = FLASH_BYTES - NANO_BOOTLOADER_BYTES
     print(
-        f"firmware {paths.firmware_elf.relative_to(paths.repo)}: flash {flash} B "
+        f"firmware {paths.firmware_elf}: flash {flash} B "
         f"({100 * flash / usable:.1f} % of {usable}), static RAM {ram} B "
         f"({100 * ram / RAM_BYTES:.1f} % of {RAM_BYTES}); "
         f"{'unpaced' if args.fast else 'paced to real time'}"

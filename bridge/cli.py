@@ -286,7 +286,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     sim = None
     try:
         if args.sim == "firmware":
-            from bridge.sources.firmware_sim import FirmwareSim, FirmwareSimSettings
+            from bridge.sim.firmware import FirmwareSim, FirmwareSimSettings
             from bridge.sources.serial_port import SerialSettings, SerialSource
 
             if args.sim_format != "binary" or args.sim_rate != 200.0:
@@ -309,8 +309,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             source = SerialSource(SerialSettings(port=sim.port, baud=args.baud or 500000))
             log.info("firmware in simavr (%s) on %s", args.sim_scenario, sim.port)
         elif args.sim:
+            from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
             from bridge.sources.serial_port import SerialSettings, SerialSource
-            from bridge.sources.sim_arduino import SimArduinoSettings, SimulatedArduino
 
             sink = None
             if args.sim_truth:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -155,6 +155,26 @@ class ImuSample:
     raw: RawSample | None = None
 
 
+class EstimatorFlags(enum.IntFlag):
+    """What an estimator knows about its own state, as one bit field.
+
+    Published over MAVLink as NAMED_VALUE_INT "EST_FLAGS" (these bit values), so ground stations
+    and the TUI can show them. Bits an estimator does not model stay 0.
+    """
+
+    NONE = 0
+    INITIALISED = 0x01
+    """A usable sample has been processed since start or the last reset."""
+    HEADING_FROM_MAG = 0x02
+    """Yaw is anchored to the magnetometer (else it is gyro-only, relative to the start)."""
+    AT_REST = 0x04
+    """The device is still now (rest detection: bias learning and zero-velocity updates)."""
+    MAG_DISTURBED = 0x08
+    """The magnetic field departs from the learned reference: the compass is not used."""
+    YAW_RELATIVE = 0x10
+    """Yaw is relative to the heading at start or reset, not to north (report2015 "initial")."""
+
+
 @dataclass(slots=True)
 class Estimate:
     """A snapshot of an estimator's output, as the MAVLink endpoint publishes it.
@@ -163,6 +183,7 @@ class Estimate:
     (roll, pitch, yaw). ``rates_rads`` are body rates with the estimated gyro bias removed.
     ``velocity_mps``/``position_m`` are NED. Covariances are None where the estimator has none.
     ``mag_heading_rad`` is the latest tilt-compensated magnetic heading (NaN without a compass).
+    ``flags`` the estimator's state bits (``EstimatorFlags``).
     """
 
     time_s: float
@@ -175,7 +196,7 @@ class Estimate:
     attitude_covariance: np.ndarray | None = None
     velocity_covariance: np.ndarray | None = None
     position_covariance: np.ndarray | None = None
-    flags: dict[str, bool] = field(default_factory=dict)
+    flags: EstimatorFlags = EstimatorFlags.NONE
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,8 +14,8 @@ from bridge.clock import BridgeClock
 from bridge.mavlink import mavutil
 from bridge.mavlink.endpoint import EndpointSettings
 from bridge.pipeline import Pipeline, PipelineSettings
+from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
 from bridge.sources.serial_port import SerialSettings, SerialSource
-from bridge.sources.sim_arduino import SimArduinoSettings, SimulatedArduino
 
 
 def free_udp_port() -> int:

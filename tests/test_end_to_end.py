@@ -176,7 +176,7 @@ def test_attitude_follows_the_simulated_motion(tumble):
 def test_real_firmware_in_simavr_end_to_end(tmp_path):
     """The Arduino firmware, unmodified, in simavr on a virtual MPU-9250 fed by the same motion
     and sensor model: through the bridge to a ground station, ATTITUDE follows the motion."""
-    from bridge.sources.firmware_sim import firmware_paths, toolchain_problem
+    from bridge.sim.firmware_build import firmware_paths, toolchain_problem
 
     problem = toolchain_problem()
     built = firmware_paths(REPO)

@@ -62,7 +62,7 @@ from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
 from bridge.fusion.field_reference import FieldReference
 from bridge.fusion.rest import RestDetector
 from bridge.fusion.tilt import magnetic_heading
-from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
+from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, EstimatorFlags
 
 __all__ = ["DEFAULT_EKF_SETTINGS", "EkfEstimator", "EkfSettings"]
 
@@ -704,6 +704,19 @@ class EkfEstimator:
     def position_covariance(self) -> np.ndarray:
         return np.eye(3) * self._pv_cov[0]
 
+    @property
+    def flags(self) -> EstimatorFlags:
+        f = EstimatorFlags.NONE
+        if self._initialised:
+            f |= EstimatorFlags.INITIALISED
+        if self._heading_initialised and self._use_mag_seen:
+            f |= EstimatorFlags.HEADING_FROM_MAG
+        if self._rest.at_rest:
+            f |= EstimatorFlags.AT_REST
+        if self._field.disturbed:
+            f |= EstimatorFlags.MAG_DISTURBED
+        return f
+
     def estimate(self, time_s: float) -> Estimate:
         return Estimate(
             time_s=time_s,
@@ -716,10 +729,5 @@ class EkfEstimator:
             attitude_covariance=self.attitude_covariance,
             velocity_covariance=self.velocity_covariance,
             position_covariance=self.position_covariance,
-            flags={
-                "initialised": self._initialised,
-                "at_rest": self._rest.at_rest,
-                "mag_disturbed": self._field.disturbed,
-                "heading_from_mag": self._heading_initialised and self._use_mag_seen,
-            },
+            flags=self.flags,
         )

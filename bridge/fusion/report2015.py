@@ -39,7 +39,7 @@ import numpy as np
 from bridge.fusion.scalar_kalman import AxisKalman
 from bridge.fusion.tilt import magnetic_heading
 from bridge.quaternion import from_euler, wrap_angle
-from bridge.records import STANDARD_GRAVITY_MPS2, Estimate
+from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, EstimatorFlags
 
 Vector = Sequence[float] | np.ndarray
 
@@ -391,10 +391,21 @@ class Report2015Estimator:
         gravity, not used), ``bad_dt`` (dt not > 0 and finite, 1/rate_hz used instead)."""
         return dict(self._counters)
 
+    @property
+    def flags(self) -> EstimatorFlags:
+        """INITIALISED (a sample was processed), HEADING_FROM_MAG (yaw is anchored to a
+        magnetometer heading, not gyro-only), YAW_RELATIVE (yaw_reference "initial")."""
+        f = EstimatorFlags.NONE
+        if self._initialised:
+            f |= EstimatorFlags.INITIALISED
+        if self._yaw_from_mag:
+            f |= EstimatorFlags.HEADING_FROM_MAG
+        if self._relative_yaw:
+            f |= EstimatorFlags.YAW_RELATIVE
+        return f
+
     def estimate(self, time_s: float) -> Estimate:
-        """Snapshot stamped ``time_s``. Flags: ``initialised`` (a sample was processed),
-        ``heading_from_mag`` (yaw is anchored to a magnetometer heading, not gyro-only),
-        ``yaw_relative`` (yaw_reference "initial")."""
+        """Snapshot stamped ``time_s``, with ``flags``."""
         cov = np.diag([self._roll_kf.angle_variance, self._pitch_kf.angle_variance, math.nan])
         return Estimate(
             time_s=time_s,
@@ -405,9 +416,5 @@ class Report2015Estimator:
             position_m=self.position,
             mag_heading_rad=self._heading,
             attitude_covariance=cov,
-            flags={
-                "initialised": self._initialised,
-                "heading_from_mag": self._yaw_from_mag,
-                "yaw_relative": self._relative_yaw,
-            },
+            flags=self.flags,
         )

@@ -7,6 +7,11 @@
 Modules: ``motion`` (truth state, Euler/pose -> truth, S-curve profiles), ``scenarios``
 (still, tumble, smr-square, smr-straight), ``earth`` (magnetic field, gravity), ``sensor``
 (errors and the counts model), ``device`` (clock, sequence numbers, host commands).
+
+Device simulators put that device at the far end of a pseudo-terminal, so the bridge reads it
+through an ordinary serial source: ``arduino`` (``SimulatedArduino``, the imu_bridge firmware's
+behaviour in Python) and ``firmware`` (``FirmwareSim``, the real firmware ELF in simavr on a
+virtual MPU-9250 fed by the same sensor model).
 """
 
 from bridge.sim.device import SimulatedImu

@@ -1,4 +1,4 @@
-"""Byte sources: where the device bytes come from (serial port, simulated Arduino, capture).
+"""Byte sources: where the device bytes come from (a serial port or a capture replay).
 
 Every source implements ``ByteSource`` (see ``base``); the pipeline reads bytes, writes host
 commands and drains link events without knowing which one it has.
@@ -7,7 +7,6 @@ commands and drains link events without knowing which one it has.
 from bridge.sources.base import ByteSource, SourceError, SourceEvent, SourceEventKind
 from bridge.sources.capture import CaptureSource, CaptureWriter, iter_capture
 from bridge.sources.serial_port import SerialSettings, SerialSource
-from bridge.sources.sim_arduino import SimArduinoSettings, SimulatedArduino
 
 __all__ = [
     "ByteSource",
@@ -15,8 +14,6 @@ __all__ = [
     "CaptureWriter",
     "SerialSettings",
     "SerialSource",
-    "SimArduinoSettings",
-    "SimulatedArduino",
     "SourceError",
     "SourceEvent",
     "SourceEventKind",

@@ -6,7 +6,7 @@
 #
 # Debian packages: gcc make libsimavr-dev libelf-dev (harness); gcc-avr avr-libc (testfw).
 
-BUILD := build
+BUILD ?= build
 CC ?= cc
 CFLAGS ?= -O2 -g
 CFLAGS += -std=gnu11 -Wall -Wextra -Werror=implicit-function-declaration

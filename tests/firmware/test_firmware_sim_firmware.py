@@ -27,16 +27,9 @@ from bridge.records import (
     MagStatus,
     RawSample,
 )
+from bridge.sim.firmware import FedSample, FirmwareSim, FirmwareSimSettings
+from bridge.sim.firmware_build import FirmwarePaths, firmware_paths, run_make, toolchain_problem
 from bridge.sim.motion import TruthState
-from bridge.sources.firmware_sim import (
-    FedSample,
-    FirmwarePaths,
-    FirmwareSim,
-    FirmwareSimSettings,
-    firmware_paths,
-    run_make,
-    toolchain_problem,
-)
 from bridge.sources.serial_port import SerialSettings, SerialSource
 
 REPO = Path(__file__).resolve().parents[2]
@@ -56,10 +49,8 @@ def paths() -> FirmwarePaths:
     if problem:
         _unavailable(problem)
     found = firmware_paths(REPO)
-    if not (found.repo / "firmware" / "Makefile").is_file():
-        _unavailable("firmware/Makefile does not exist yet")
-    run_make(found.repo / "firmware")
-    run_make(found.repo / "firmware" / "sim")
+    for command in found.make_commands():
+        run_make(command)
     return found
 
 
@@ -117,7 +108,7 @@ class Truths:
 def running(paths: FirmwarePaths) -> Iterator[tuple[FirmwareSim, Link, Truths]]:
     truths = Truths()
     sim = FirmwareSim(
-        FirmwareSimSettings(scenario="tumble", seed=3, repo_dir=str(paths.repo)), truths
+        FirmwareSimSettings(scenario="tumble", seed=3, repo_dir=str(paths.source.parent)), truths
     )
     sim.start()
     link = Link(sim.port)

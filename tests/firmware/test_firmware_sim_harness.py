@@ -21,23 +21,25 @@ import pytest
 import serial
 
 from bridge.records import MagStatus, RawSample
-from bridge.sources.base import SourceError
-from bridge.sources.firmware_sim import (
-    BUILD_HINT,
-    ENV_REPO,
+from bridge.sim.firmware import (
     NACK_MAG,
     NACK_MPU,
     FedSample,
-    FirmwarePaths,
     FirmwareSim,
     FirmwareSimSettings,
     HarnessProcess,
     HarnessSettings,
     SensorRequest,
+)
+from bridge.sim.firmware_build import (
+    BUILD_COMMAND,
+    ENV_REPO,
+    FirmwarePaths,
     firmware_paths,
     run_make,
     toolchain_problem,
 )
+from bridge.sources.base import SourceError
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -50,7 +52,7 @@ def paths() -> FirmwarePaths:
             pytest.fail(f"CI must be able to simulate the firmware: {problem}")
         pytest.skip(problem)
     found = firmware_paths(REPO)
-    run_make(found.repo / "firmware" / "sim")
+    run_make(found.make_commands()[1])
     return found
 
 
@@ -500,7 +502,9 @@ def test_a_file_that_is_not_an_avr_elf_is_refused_with_the_reason(
 # --------------------------------------------------------------------------- locating files
 
 
-def test_missing_repository_says_how_to_point_at_it(tmp_path: Path, monkeypatch) -> None:
+def test_a_folder_that_is_not_a_checkout_says_how_to_point_at_one(
+    tmp_path: Path, monkeypatch
+) -> None:
     monkeypatch.delenv(ENV_REPO, raising=False)
     with pytest.raises(SourceError, match=ENV_REPO):
         FirmwareSim(FirmwareSimSettings(repo_dir=str(tmp_path))).start()
@@ -508,9 +512,12 @@ def test_missing_repository_says_how_to_point_at_it(tmp_path: Path, monkeypatch)
 
 def test_missing_build_says_how_to_build(tmp_path: Path, monkeypatch) -> None:
     (tmp_path / "firmware" / "sim").mkdir(parents=True)
+    (tmp_path / "firmware" / "Makefile").write_text("all:\n")
     (tmp_path / "firmware" / "sim" / "Makefile").write_text("all:\n")
     monkeypatch.setenv(ENV_REPO, str(tmp_path))
     with pytest.raises(SourceError) as err:
         FirmwareSim().start()
-    assert BUILD_HINT in str(err.value)
-    assert "imu_sim" in str(err.value)
+    message = str(err.value)
+    assert BUILD_COMMAND in message
+    assert f"make -C {tmp_path.resolve() / 'firmware'}" in message
+    assert "imu_sim" in message and "imu_bridge.elf" in message

@@ -12,7 +12,7 @@ from bridge import quaternion as Q
 from bridge.fusion import create_estimator
 from bridge.fusion.ekf import EkfEstimator
 from bridge.fusion.interface import Estimator
-from bridge.records import STANDARD_GRAVITY_MPS2
+from bridge.records import STANDARD_GRAVITY_MPS2, EstimatorFlags
 from bridge.sim.device import SimulatedImu
 from bridge.sim.earth import DEFAULT_FIELD
 from bridge.sim.scenarios import create_scenario
@@ -244,7 +244,7 @@ def test_reset_and_estimate_snapshot():
     assert snap.time_s == 12.5
     assert snap.attitude_covariance.shape == (3, 3)
     assert snap.velocity_covariance.shape == (3, 3)
-    assert snap.flags["at_rest"]
+    assert snap.flags & EstimatorFlags.AT_REST
     assert math.isfinite(snap.mag_heading_rad)
     est.reset()
     assert est.quaternion == pytest.approx([1.0, 0.0, 0.0, 0.0])

@@ -16,7 +16,7 @@ from bridge.fusion.report2015 import (
     Report2015Settings,
 )
 from bridge.quaternion import angle_between, from_euler, to_euler, wrap_angle
-from bridge.records import Estimate
+from bridge.records import Estimate, EstimatorFlags
 
 G = 9.80665
 DT = 0.005
@@ -118,7 +118,7 @@ def test_estimate_snapshot() -> None:
     assert 0 < cov[1, 1] < DEFAULT_REPORT2015_SETTINGS.kalman_r_angle
     assert math.isnan(cov[2, 2]) and cov[0, 1] == 0.0
     assert snap.velocity_covariance is None and snap.position_covariance is None
-    assert snap.flags == {"initialised": True, "heading_from_mag": True, "yaw_relative": False}
+    assert snap.flags == EstimatorFlags.INITIALISED | EstimatorFlags.HEADING_FROM_MAG
     assert snap.mag_heading_rad == est.mag_heading
 
 
@@ -238,7 +238,7 @@ def test_without_magnetometer_yaw_integrates_gyro() -> None:
     # The first sample only initialises; each later sample adds r dt.
     assert est.euler[2] == pytest.approx(0.1 * DT * (n - 1), abs=1e-12)
     assert math.isnan(est.mag_heading)
-    assert est.estimate(0.0).flags["heading_from_mag"] is False
+    assert not est.estimate(0.0).flags & EstimatorFlags.HEADING_FROM_MAG
 
 
 def test_first_heading_after_gyro_only_start_initialises_yaw() -> None:
@@ -272,7 +272,7 @@ def test_yaw_reference_initial_vs_north() -> None:
     assert ests["initial"].euler[2] == pytest.approx(math.radians(30.0), abs=math.radians(0.1))
     # mag_heading stays w.r.t. north in both.
     assert ests["initial"].mag_heading == pytest.approx(math.radians(90.0), abs=1e-9)
-    assert ests["initial"].estimate(0.0).flags["yaw_relative"] is True
+    assert ests["initial"].estimate(0.0).flags & EstimatorFlags.YAW_RELATIVE
 
 
 def test_yaw_reference_sets_position_frame() -> None:
@@ -379,7 +379,7 @@ def test_reset_restarts_everything() -> None:
     np.testing.assert_array_equal(est.velocity, [0.0, 0.0, 0.0])
     np.testing.assert_array_equal(est.gyro_bias, [0.0, 0.0])
     assert math.isnan(est.mag_heading)
-    assert est.estimate(0.0).flags["initialised"] is False
+    assert not est.estimate(0.0).flags & EstimatorFlags.INITIALISED
     # Next sample re-initialises as at start: attitude from this sample, new initial heading.
     accel, mag = still(-0.4, 0.3, -2.0)
     est.update(np.zeros(3), accel, mag, DT)

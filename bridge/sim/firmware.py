@@ -22,9 +22,8 @@ data-ready happened in the simulated world, as the firmware's ``micros()`` sees 
 as the built-in simulator's do. If the provider is late the harness waits for it (simulated time
 stands still); after ``data_timeout_s`` without a record it gives up and exits.
 
-Finding the files: ``repo_dir`` argument, else the ``IMU_BRIDGE_REPO`` environment variable,
-else the checkout this package lives in (an editable install), else the current directory. An
-installed (non-editable) package has no firmware folder next to it: give the repository path.
+Finding the files: ``bridge.sim.firmware_build`` (a checkout, or the sources installed with the
+package and built by ``imu-bridge firmware build``).
 """
 
 from __future__ import annotations
@@ -34,7 +33,6 @@ import contextlib
 import errno
 import logging
 import os
-import shutil
 import struct
 import subprocess
 import threading
@@ -45,18 +43,13 @@ from pathlib import Path
 
 from bridge import rotations
 from bridge.records import MagStatus, RawSample
+from bridge.sim.firmware_build import BUILD_COMMAND, check_built, firmware_paths
 from bridge.sim.motion import TruthState
 from bridge.sim.scenarios import Scenario, create_scenario
 from bridge.sim.sensor import DEFAULT_DEVICE_ERRORS, DEFAULT_SIM_INFO, Mpu9250Model, SensorErrors
 from bridge.sources.base import SourceError
 
 log = logging.getLogger(__name__)
-
-ENV_REPO = "IMU_BRIDGE_REPO"
-BUILD_HINT = "make -C firmware && make -C firmware/sim"
-HARNESS_RELPATH = Path("firmware/sim/build/imu_sim")
-FIRMWARE_RELPATH = Path("firmware/build/imu_bridge.elf")
-TEST_FIRMWARE_RELPATH = Path("firmware/sim/build/testfw.elf")
 
 NACK_MPU = 0x01
 """Fault mask bit: the MPU-9250 stops acknowledging its address."""
@@ -69,105 +62,6 @@ _STOP_TIMEOUT_S = 3.0
 _CONTROL_TIMEOUT_S = 2.0
 _READ_CHUNK = 65536
 _STDERR_KEEP = 40
-
-
-# --------------------------------------------------------------------------- locating files
-
-
-@dataclass(frozen=True)
-class FirmwarePaths:
-    """Where the harness and the firmware images of one checkout are."""
-
-    repo: Path
-    harness: Path
-    firmware_elf: Path
-    test_elf: Path
-
-
-def _looks_like_repo(path: Path) -> bool:
-    return (path / "firmware" / "sim" / "Makefile").is_file()
-
-
-def find_repo(repo_dir: str | os.PathLike[str] | None = None) -> Path:
-    """The checkout holding ``firmware/``; SourceError saying how to point at it otherwise."""
-    candidates: list[tuple[str, Path]] = []
-    if repo_dir is not None:
-        candidates.append(("the given repository path", Path(repo_dir)))
-    elif os.environ.get(ENV_REPO):
-        candidates.append((f"${ENV_REPO}", Path(os.environ[ENV_REPO])))
-    else:
-        candidates.append(("the package's checkout", Path(__file__).resolve().parents[2]))
-        candidates.append(("the current directory", Path.cwd()))
-    for _, path in candidates:
-        if _looks_like_repo(path):
-            return path.resolve()
-    tried = "; ".join(f"{what} {path}" for what, path in candidates)
-    raise SourceError(
-        f"cannot find the imu-bridge repository with firmware/sim (tried {tried}); run from the "
-        f"checkout or set {ENV_REPO} to its path (an installed package does not contain the "
-        f"firmware)"
-    )
-
-
-def firmware_paths(repo_dir: str | os.PathLike[str] | None = None) -> FirmwarePaths:
-    repo = find_repo(repo_dir)
-    return FirmwarePaths(
-        repo=repo,
-        harness=repo / HARNESS_RELPATH,
-        firmware_elf=repo / FIRMWARE_RELPATH,
-        test_elf=repo / TEST_FIRMWARE_RELPATH,
-    )
-
-
-def toolchain_problem(for_firmware: bool = True) -> str | None:
-    """What is missing to build the harness and its test firmware (and, ``for_firmware``, the
-    Arduino firmware), or None when all is there."""
-    missing = [tool for tool in ("make", "cc", "avr-gcc", "avr-size") if not shutil.which(tool)]
-    headers = {
-        "/usr/include/simavr/sim_avr.h": "libsimavr-dev",
-        "/usr/include/libelf.h": "libelf-dev",
-        "/usr/lib/avr/include/avr/io.h": "avr-libc",
-    }
-    if for_firmware:
-        headers["/usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h"] = (
-            "arduino-core-avr"
-        )
-    missing += [f"{path} ({pkg})" for path, pkg in headers.items() if not Path(path).is_file()]
-    if not missing:
-        return None
-    return (
-        "the firmware simulation needs "
-        + ", ".join(missing)
-        + " (Debian: apt-get install gcc-avr avr-libc binutils-avr arduino-core-avr "
-        "libsimavr-dev libelf-dev make gcc)"
-    )
-
-
-def run_make(directory: Path, timeout_s: float = 300.0) -> None:
-    """``make -C directory``; SourceError with the tail of the output when it fails."""
-    try:
-        done = subprocess.run(
-            ["make", "-C", str(directory)],
-            capture_output=True,
-            text=True,
-            timeout=timeout_s,
-            check=False,
-        )
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise SourceError(f"cannot run make in {directory}: {exc}") from exc
-    if done.returncode != 0:
-        tail = "\n".join((done.stdout + done.stderr).strip().splitlines()[-15:])
-        raise SourceError(f"make -C {directory} failed (exit {done.returncode}):\n{tail}")
-
-
-def check_built(paths: FirmwarePaths, firmware_elf: Path | None = None) -> None:
-    """SourceError naming the missing file and the build command, if either is missing."""
-    elf = firmware_elf or paths.firmware_elf
-    for what, path in (("simulation harness", paths.harness), ("firmware", elf)):
-        if not path.is_file():
-            raise SourceError(
-                f"the {what} {path} is not built; build it with `{BUILD_HINT}` in {paths.repo}"
-            )
 
 
 # --------------------------------------------------------------------------- the harness
@@ -354,7 +248,9 @@ class HarnessProcess:
             ("firmware", self._settings.firmware_elf),
         ):
             if not Path(path).is_file():
-                raise SourceError(f"the {what} {path} does not exist; build it with `{BUILD_HINT}`")
+                raise SourceError(
+                    f"the {what} {path} does not exist; build it with `{BUILD_COMMAND}`"
+                )
         self._clock_offset_s = self._clock() - time.monotonic()
         try:
             self._proc = subprocess.Popen(
@@ -705,7 +601,9 @@ class FirmwareSim:
             paths = firmware_paths(s.repo_dir)
             elf = Path(s.firmware_elf) if s.firmware_elf else paths.firmware_elf
             harness = Path(s.harness) if s.harness else paths.harness
-            check_built(replace(paths, harness=harness), elf)
+            if s.harness:
+                paths = replace(paths, sim_build=harness.parent)
+            check_built(paths, elf)
         info = DEFAULT_SIM_INFO
         model = Mpu9250Model(
             errors=s.errors, info=info, board_orientation=s.board_orientation, seed=s.seed

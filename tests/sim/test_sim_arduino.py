@@ -16,11 +16,11 @@ from bridge.protocol import binary
 from bridge.protocol.decoder import FrameDecoder
 from bridge.protocol.text import parse_line
 from bridge.records import DeviceInfo, DeviceText, HostCommand, HostCommandType, RawSample
+from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
 from bridge.sim.motion import TruthState
 from bridge.sources.base import SourceError, SourceEventKind
 from bridge.sources.capture import CaptureSource, CaptureWriter
 from bridge.sources.serial_port import SerialSettings, SerialSource
-from bridge.sources.sim_arduino import SimArduinoSettings, SimulatedArduino
 
 
 class Truths:
