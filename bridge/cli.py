@@ -8,7 +8,9 @@ imu-bridge heading --deg                 ask a running bridge for the magnetic h
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import dataclasses
 import logging
 import math
 import signal
@@ -16,20 +18,27 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from bridge import __version__
+
+if TYPE_CHECKING:
+    from bridge.pipeline import Pipeline
+    from bridge.sim.motion import TruthState
+    from bridge.source_factory import SourceSettings
 
 log = logging.getLogger("imu-bridge")
 
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
+DEFAULT_OUTPUTS = ("udpout:127.0.0.1:14550",)
 
 RUN_EPILOG = """\
 examples:
   imu-bridge run --sim                              simulated IMU, MAVLink to 127.0.0.1:14550
   imu-bridge run --sim --sim-scenario smr-square --sim-truth truth.csv --duration 60
-  imu-bridge run --sim firmware                     the real firmware in simavr (build it first)
+  imu-bridge run --sim firmware                     the real firmware in simavr (imu-bridge
+                                                    firmware build, once)
   imu-bridge run --port /dev/ttyUSB0                an Arduino Nano running firmware/imu_bridge
   imu-bridge run --port /dev/ttyUSB0 --format text --baud 115200     the 2015 report's firmware
   imu-bridge run --sim --out udpout:127.0.0.1:14550 --out udpin:127.0.0.1:14551
@@ -46,6 +55,17 @@ the defaults work. When a ground station holds 14550, give the bridge a second o
   imu-bridge run --sim --out udpout:127.0.0.1:14550 --out udpin:127.0.0.1:14551
 and ask it with
   imu-bridge heading --connect udpout:127.0.0.1:14551
+"""
+
+
+FIRMWARE_EPILOG = """\
+The firmware used is, in this order: --repo or $IMU_BRIDGE_REPO (a checkout), the checkout this
+program runs from, the current folder or one of its parents if it is a checkout, else the
+sources installed with the package. Building needs (Debian/Ubuntu):
+  apt-get install make gcc gcc-avr avr-libc binutils-avr arduino-core-avr simavr libsimavr-dev \\
+    libelf-dev
+Flash a Nano with `make -C "$(imu-bridge firmware where --source)" flash PORT=/dev/ttyUSB0`
+(avrdude), or open imu_bridge/imu_bridge.ino in the Arduino IDE.
 """
 
 
@@ -92,8 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("python", "firmware"),
         metavar="KIND",
         help="simulated IMU on a pty: python (the default) is the built-in simulated Arduino; "
-        "firmware runs the real firmware in simavr on a virtual MPU-9250 (build it first: "
-        "make -C firmware && make -C firmware/sim)",
+        "firmware runs the real firmware in simavr on a virtual MPU-9250 (build it first with "
+        "`imu-bridge firmware build`)",
     )
     which.add_argument("--capture", metavar="FILE", help="replay a capture made with --record")
     src.add_argument(
@@ -195,6 +215,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="URL",
         help="where to reach the bridge (default udpin:127.0.0.1:14550)",
     )
+    firmware = sub.add_parser(
+        "firmware",
+        help="build the Arduino firmware and its simulation harness, or show where they are",
+        description="The firmware sources ship with imu-bridge. `build` compiles the Arduino "
+        "firmware and the simavr harness that `run --sim firmware` uses (inside a checkout, in "
+        "its firmware/ folder; otherwise in the user cache folder). `where` prints the paths.",
+        epilog=FIRMWARE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    firmware.add_argument("action", choices=("build", "where"), help="what to do")
+    firmware.add_argument(
+        "--source", action="store_true", help="with where: print only the sources folder"
+    )
+    firmware.add_argument(
+        "--repo", metavar="DIR", help="an imu-bridge checkout to use (default: see below)"
+    )
     return parser
 
 
@@ -208,6 +244,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_run(args)
     if args.command == "tui":
         return cmd_tui(args)
+    if args.command == "firmware":
+        return cmd_firmware(args)
     return cmd_heading(args)
 
 
@@ -227,12 +265,29 @@ class TruthWriter:
         self._writer.writerow(self.COLUMNS)
         self._lock = threading.Lock()
 
-    def __call__(self, t_s: float, truth: object) -> None:
-        q = truth.quaternion  # type: ignore[attr-defined]
-        p = truth.position_m  # type: ignore[attr-defined]
+    def __call__(self, t_s: float, truth: TruthState) -> None:
+        q = truth.quaternion
+        p = truth.position_m
         row = [f"{t_s * 1000.0:.3f}", *(f"{v:.7f}" for v in q), *(f"{v:.5f}" for v in p)]
         with self._lock:
             self._writer.writerow(row)
+
+
+def _source_settings(args: argparse.Namespace) -> SourceSettings:
+    from bridge.source_factory import SourceSettings
+
+    return SourceSettings(
+        port=args.port,
+        capture=args.capture,
+        sim=args.sim,
+        fmt=args.format,
+        baud=args.baud,
+        record=args.record,
+        sim_scenario=args.sim_scenario,
+        sim_seed=args.sim_seed,
+        sim_format=args.sim_format,
+        sim_rate_hz=args.sim_rate,
+    )
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -241,12 +296,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bridge.mavlink.endpoint import EndpointError, EndpointSettings
     from bridge.pipeline import Pipeline, PipelineSettings
     from bridge.rotations import rotation_matrix
+    from bridge.source_factory import open_source
     from bridge.sources.base import SourceError
     from bridge.units import UnitsSettings
 
     _setup_logging(args.verbose, args.quiet)
     try:
         rotation_matrix(args.board_orientation)
+        source_settings = _source_settings(args)
     except ValueError as exc:
         print(f"imu-bridge: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -256,125 +313,64 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    calibration = None
+    settings = PipelineSettings(
+        fmt=args.format,
+        estimator=args.estimator,
+        estimator_settings=(
+            (("declination_rad", math.radians(args.declination)),) if args.declination else ()
+        ),
+        units=UnitsSettings(board_orientation=args.board_orientation),
+        endpoint=EndpointSettings(
+            outputs=tuple(args.out) if args.out else DEFAULT_OUTPUTS,
+            system_id=args.system_id,
+            component_id=args.component_id,
+        ),
+    )
     if args.calibration:
         try:
-            calibration = load(args.calibration)
+            settings = dataclasses.replace(settings, calibration=load(args.calibration))
         except CalibrationFileError as exc:
             print(f"imu-bridge: {exc}", file=sys.stderr)
             return EXIT_FAILURE
 
     clock = BridgeClock()
-    outputs = tuple(args.out) if args.out else ("udpout:127.0.0.1:14550",)
-    endpoint_settings = EndpointSettings(
-        outputs=outputs, system_id=args.system_id, component_id=args.component_id
-    )
-    fmt = args.format
-    estimator_settings: tuple[tuple[str, object], ...] = ()
-    if args.declination:
-        estimator_settings = (("declination_rad", math.radians(args.declination)),)
-    settings = PipelineSettings(
-        fmt=fmt,
-        estimator=args.estimator,
-        estimator_settings=estimator_settings,
-        units=UnitsSettings(board_orientation=args.board_orientation),
-        endpoint=endpoint_settings,
-        **({"calibration": calibration} if calibration is not None else {}),
-    )
-
-    truth_fh: TextIO | None = None
-    sim = None
-    try:
-        if args.sim == "firmware":
-            from bridge.sim.firmware import FirmwareSim, FirmwareSimSettings
-            from bridge.sources.serial_port import SerialSettings, SerialSource
-
-            if args.sim_format != "binary" or args.sim_rate != 200.0:
-                print(
-                    "imu-bridge: --sim-format and --sim-rate apply to --sim python; the firmware "
-                    "boots at 200 Hz in the binary format",
-                    file=sys.stderr,
-                )
-                return EXIT_USAGE
-            sink = None
-            if args.sim_truth:
-                truth_fh = Path(args.sim_truth).open("w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in finally
-                sink = TruthWriter(truth_fh)
-            sim = FirmwareSim(
-                FirmwareSimSettings(scenario=args.sim_scenario, seed=args.sim_seed),
-                truth_sink=sink,
-                clock=clock,
-            )
-            sim.start()
-            source = SerialSource(SerialSettings(port=sim.port, baud=args.baud or 500000))
-            log.info("firmware in simavr (%s) on %s", args.sim_scenario, sim.port)
-        elif args.sim:
-            from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
-            from bridge.sources.serial_port import SerialSettings, SerialSource
-
-            sink = None
-            if args.sim_truth:
-                truth_fh = Path(args.sim_truth).open("w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in finally
-                sink = TruthWriter(truth_fh)
-            sim = SimulatedArduino(
-                SimArduinoSettings(
-                    scenario=args.sim_scenario,
-                    fmt=args.sim_format,
-                    rate_hz=args.sim_rate,
-                    seed=args.sim_seed,
-                ),
-                truth_sink=sink,
-                clock=clock,
-            )
-            sim.start()
-            source = SerialSource(SerialSettings(port=sim.port, baud=args.baud or 500000))
-            log.info("simulated IMU (%s, %s) on %s", args.sim_scenario, args.sim_format, sim.port)
-        elif args.capture:
-            from bridge.sources.capture import CaptureSource
-
-            source = CaptureSource(args.capture)
-        else:
-            from bridge.sources.serial_port import SerialSettings, SerialSource
-
-            baud = args.baud or (115200 if fmt == "text" else 500000)
-            source = SerialSource(SerialSettings(port=args.port, baud=baud))
-        if args.record:
-            from bridge.sources.capture import CaptureWriter
-
-            source = CaptureWriter(source, args.record)
-
-        pipeline = Pipeline(source, settings, clock=clock)
-        stop = threading.Event()
-
-        def _stop(signum: int, frame: object) -> None:
-            stop.set()
-
-        previous = signal.signal(signal.SIGINT, _stop)
-        signal.signal(signal.SIGTERM, _stop)
+    with contextlib.ExitStack() as stack:
         try:
-            log.info("MAVLink out: %s", ", ".join(outputs))
-            pipeline.run(args.duration, stop)
-        finally:
-            signal.signal(signal.SIGINT, previous)
-        _print_summary(pipeline)
-        return 0
-    except (SourceError, EndpointError) as exc:
-        print(f"imu-bridge: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
-    except OSError as exc:
-        print(f"imu-bridge: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
+            sink = None
+            if args.sim_truth:
+                truth_fh = stack.enter_context(
+                    Path(args.sim_truth).open("w", newline="", encoding="utf-8")
+                )
+                sink = TruthWriter(truth_fh)
+            opened = stack.enter_context(open_source(source_settings, clock, sink))
+            log.info("source: %s", opened.description)
+            pipeline = Pipeline(opened.source, settings, clock=clock)
+            log.info("MAVLink out: %s", ", ".join(settings.endpoint.outputs))
+            _run_until_stopped(pipeline, args.duration)
+        except (SourceError, EndpointError, OSError) as exc:
+            print(f"imu-bridge: {exc}", file=sys.stderr)
+            return EXIT_FAILURE
+    _print_summary(pipeline)
+    return 0
+
+
+def _run_until_stopped(pipeline: Pipeline, duration_s: float | None) -> None:
+    """Run until ``duration_s`` has passed, the source ends, or SIGINT/SIGTERM."""
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous_int = signal.signal(signal.SIGINT, _stop)
+    previous_term = signal.signal(signal.SIGTERM, _stop)
+    try:
+        pipeline.run(duration_s, stop)
     finally:
-        if sim is not None:
-            sim.stop()
-        if truth_fh is not None:
-            truth_fh.close()
+        signal.signal(signal.SIGINT, previous_int)
+        signal.signal(signal.SIGTERM, previous_term)
 
 
-def _print_summary(pipeline: object) -> None:
-    from bridge.pipeline import Pipeline
-
-    assert isinstance(pipeline, Pipeline)
+def _print_summary(pipeline: Pipeline) -> None:
     s, d = pipeline.stats, pipeline.decoder.stats
     log.info(
         "done: %d samples (%d with compass), %d corrupt frames, %d lost samples, %d disconnects",
@@ -411,6 +407,36 @@ def cmd_tui(args: argparse.Namespace) -> int:
     except EndpointError as exc:
         print(f"imu-bridge: {exc}", file=sys.stderr)
         return EXIT_FAILURE
+    return 0
+
+
+def cmd_firmware(args: argparse.Namespace) -> int:
+    from bridge.sim import firmware_build
+    from bridge.sources.base import SourceError
+
+    try:
+        paths = firmware_build.firmware_paths(args.repo)
+        if args.action == "where" and args.source:
+            print(paths.source)
+            return 0
+        if args.action == "where":
+            built = "built" if not paths.missing() else "not built"
+            print(f"firmware from {paths.origin} ({built})")
+            print(f"sources  {paths.source}")
+            print(f"firmware {paths.firmware_elf}")
+            print(f"harness  {paths.harness}")
+            return 0
+        print(f"building the firmware from {paths.origin} ...", file=sys.stderr)
+        output = firmware_build.build(paths)
+    except SourceError as exc:
+        print(f"imu-bridge: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    size = [line for line in output.splitlines() if line.startswith(("Program", "Data"))]
+    for line in size:
+        print(line.strip())
+    print(f"firmware {paths.firmware_elf}")
+    print(f"harness  {paths.harness}")
+    print("ready: imu-bridge run --sim firmware")
     return 0
 
 

@@ -226,7 +226,7 @@ class FrameDecoder:
                 self._pending_lost += step - 1
         if time_us is not None:
             self._last_time_us = time_us
-            if self._pending_lost:
+            if self._pending_lost and type(frame) is RawSample:
                 frame = dataclasses.replace(frame, lost_before=self._pending_lost)
                 self._pending_lost = 0
         return frame

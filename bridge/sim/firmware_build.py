@@ -37,7 +37,9 @@ DEBIAN_PACKAGES = (
     "make gcc gcc-avr avr-libc binutils-avr arduino-core-avr simavr libsimavr-dev libelf-dev"
 )
 """What building the firmware and the harness needs on Debian or Ubuntu."""
-PACKAGED_SOURCES = Path(__file__).resolve().parents[1] / "firmware_src"
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]
+"""The folder holding the ``bridge`` package: a checkout when running from one."""
+PACKAGED_SOURCES = PACKAGE_ROOT / "bridge" / "firmware_src"
 """The firmware folder as the wheel installs it (absent in a checkout, which has ``firmware/``)."""
 
 
@@ -126,7 +128,7 @@ def firmware_paths(repo_dir: str | os.PathLike[str] | None = None) -> FirmwarePa
                 f"unset it to use the firmware installed with the package"
             )
         return _in_place(found, f"{what} {path}")
-    package_checkout = _checkout_firmware(Path(__file__).resolve().parents[2])
+    package_checkout = _checkout_firmware(PACKAGE_ROOT)
     if package_checkout is not None:
         return _in_place(package_checkout, "the checkout this package runs from")
     cwd = Path.cwd().resolve()
