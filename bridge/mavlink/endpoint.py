@@ -4,7 +4,7 @@ The pipeline drives it from one thread (it is not thread-safe):
 
 - ``publish(sample, estimate)`` once per sample sends the sample-driven streams that are due;
 - ``tick()`` often (>= 50 Hz) sends HEARTBEAT, SYS_STATUS and the MAG_HDG NAMED_VALUE_FLOAT on the
-  endpoint clock, with or without samples;
+  endpoint clock, with or without samples (the EST_FLAGS NAMED_VALUE_INT is sample-driven);
 - ``poll()`` reads what the ground stations sent, answers it and returns ``EndpointRequest``s.
 
 Streams go to every connection, each with its own rates; replies go to the connection the
@@ -50,7 +50,9 @@ class EndpointSettings:
     ground stations change them per connection with SET_MESSAGE_INTERVAL or
     REQUEST_DATA_STREAM. ``imu_rate_hz`` covers RAW_IMU, SCALED_IMU and HIGHRES_IMU;
     ``attitude_rate_hz`` ATTITUDE and ATTITUDE_QUATERNION; ``position_rate_hz``
-    LOCAL_POSITION_NED and ODOMETRY; ``mag_heading_rate_hz`` the MAG_HDG NAMED_VALUE_FLOAT.
+    LOCAL_POSITION_NED and ODOMETRY; ``mag_heading_rate_hz`` the MAG_HDG NAMED_VALUE_FLOAT;
+    ``estimator_flags_rate_hz`` the EST_FLAGS NAMED_VALUE_INT, which is also sent at once
+    whenever the flags change (unless its stream is off).
     """
 
     outputs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
@@ -62,6 +64,7 @@ class EndpointSettings:
     heartbeat_rate_hz: float = 1.0
     sys_status_rate_hz: float = 1.0
     mag_heading_rate_hz: float = 1.0
+    estimator_flags_rate_hz: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.outputs, str):
@@ -88,6 +91,7 @@ class EndpointSettings:
             streams.MSG_HEARTBEAT: self.heartbeat_rate_hz,
             streams.MSG_SYS_STATUS: self.sys_status_rate_hz,
             streams.MSG_NAMED_VALUE_FLOAT: self.mag_heading_rate_hz,
+            streams.MSG_NAMED_VALUE_INT: self.estimator_flags_rate_hz,
         }
 
 
@@ -98,6 +102,7 @@ _RATE_FIELDS = (
     "heartbeat_rate_hz",
     "sys_status_rate_hz",
     "mag_heading_rate_hz",
+    "estimator_flags_rate_hz",
 )
 
 DEFAULT_ENDPOINT_SETTINGS = EndpointSettings()
@@ -246,6 +251,8 @@ class MavlinkEndpoint:
         self._text_id = 0
         self._estimator_resets = 0
         """ResetEstimator requests issued; ODOMETRY.reset_counter (mod 256)."""
+        self._last_flags: int | None = None
+        """The estimator flags last published; a change is sent at once."""
 
     @property
     def settings(self) -> EndpointSettings:
@@ -326,9 +333,15 @@ class MavlinkEndpoint:
             return
         now_s = sample.time_s
         built: dict[tuple[int, bool], Any] = {}
+        flags_changed = int(estimate.flags) != self._last_flags
+        self._last_flags = int(estimate.flags)
         for link in self._links:
             for msg_id in streams.SAMPLE_DRIVEN:
-                if not link.schedule.due(msg_id, now_s):
+                if not link.schedule.due(msg_id, now_s) and not (
+                    flags_changed
+                    and msg_id == streams.MSG_NAMED_VALUE_INT
+                    and link.schedule.interval_s(msg_id) is not None
+                ):
                     continue
                 msg = self._sample_message(link, msg_id, built)
                 if msg is not None:
@@ -440,6 +453,8 @@ class MavlinkEndpoint:
             msg = messages.local_position_ned(sample.time_s, estimate)
         elif msg_id == streams.MSG_ODOMETRY:
             msg = messages.odometry(sample.time_s, estimate, self._estimator_resets)
+        elif msg_id == streams.MSG_NAMED_VALUE_INT:
+            msg = messages.estimator_flags(sample.time_s, estimate)
         else:
             raise KeyError(f"message {msg_id} is not sample-driven")
         built[key] = msg

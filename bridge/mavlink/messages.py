@@ -26,6 +26,9 @@ STATUSTEXT_CHUNK_BYTES = 50
 NAMED_VALUE_NAME_BYTES = 10
 MAG_HEADING_NAME = "MAG_HDG"
 """NAMED_VALUE_FLOAT name of the tilt-compensated magnetic heading (rad)."""
+ESTIMATOR_FLAGS_NAME = "EST_FLAGS"
+"""NAMED_VALUE_INT name of the estimator's state bits (``bridge.records.EstimatorFlags``:
+INITIALISED 0x01, HEADING_FROM_MAG 0x02, AT_REST 0x04, MAG_DISTURBED 0x08, YAW_RELATIVE 0x10)."""
 
 MAV_TYPE_GENERIC = 0
 MAV_AUTOPILOT_GENERIC = 0
@@ -395,16 +398,36 @@ def odometry(
     )
 
 
+def _value_name(kind: str, name: str) -> bytes:
+    encoded = name.encode("ascii")
+    if len(encoded) > NAMED_VALUE_NAME_BYTES:
+        raise ValueError(f"{kind} name {name!r} is longer than 10 characters")
+    return encoded
+
+
 def named_value_float(
     time_s: float, name: str, value: float
 ) -> mavlink2.MAVLink_named_value_float_message:
     """NAMED_VALUE_FLOAT; ``name`` is ASCII, at most 10 characters."""
-    encoded = name.encode("ascii")
-    if len(encoded) > NAMED_VALUE_NAME_BYTES:
-        raise ValueError(f"NAMED_VALUE_FLOAT name {name!r} is longer than 10 characters")
     return mavlink2.MAVLink_named_value_float_message(
-        time_boot_ms=time_boot_ms(time_s), name=encoded, value=float(value)
+        time_boot_ms=time_boot_ms(time_s),
+        name=_value_name("NAMED_VALUE_FLOAT", name),
+        value=float(value),
     )
+
+
+def named_value_int(
+    time_s: float, name: str, value: int
+) -> mavlink2.MAVLink_named_value_int_message:
+    """NAMED_VALUE_INT; ``name`` is ASCII, at most 10 characters; ``value`` an int32."""
+    return mavlink2.MAVLink_named_value_int_message(
+        time_boot_ms=time_boot_ms(time_s), name=_value_name("NAMED_VALUE_INT", name), value=value
+    )
+
+
+def estimator_flags(time_s: float, estimate: Estimate) -> mavlink2.MAVLink_named_value_int_message:
+    """The estimator's flags as NAMED_VALUE_INT "EST_FLAGS" (see ``ESTIMATOR_FLAGS_NAME``)."""
+    return named_value_int(time_s, ESTIMATOR_FLAGS_NAME, int(estimate.flags))
 
 
 def split_statustext(text: str) -> list[bytes]:

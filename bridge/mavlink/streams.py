@@ -30,6 +30,7 @@ MSG_HIGHRES_IMU = 105
 MSG_AUTOPILOT_VERSION = 148
 MSG_MESSAGE_INTERVAL = 244
 MSG_NAMED_VALUE_FLOAT = 251
+MSG_NAMED_VALUE_INT = 252
 MSG_ODOMETRY = 331
 
 SAMPLE_DRIVEN: tuple[int, ...] = (
@@ -40,21 +41,22 @@ SAMPLE_DRIVEN: tuple[int, ...] = (
     MSG_ATTITUDE_QUATERNION,
     MSG_LOCAL_POSITION_NED,
     MSG_ODOMETRY,
+    MSG_NAMED_VALUE_INT,
 )
-"""Streams sent from ``publish`` (one check per sample), in sending order."""
-
-CLOCK_DRIVEN: tuple[int, ...] = (MSG_HEARTBEAT, MSG_SYS_STATUS, MSG_NAMED_VALUE_FLOAT)
-"""Streams sent from ``tick`` on the endpoint clock (NAMED_VALUE_FLOAT carries MAG_HDG)."""
+"""Streams sent from ``publish`` (one check per sample), in sending order; NAMED_VALUE_INT
+carries the estimator's flags ("EST_FLAGS"). The others (HEARTBEAT, SYS_STATUS and the MAG_HDG
+NAMED_VALUE_FLOAT) are sent from ``tick`` on the endpoint clock."""
 
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     1: (MSG_RAW_IMU, MSG_SCALED_IMU, MSG_HIGHRES_IMU),  # MAV_DATA_STREAM_RAW_SENSORS
-    2: (MSG_SYS_STATUS,),  # MAV_DATA_STREAM_EXTENDED_STATUS
+    2: (MSG_SYS_STATUS, MSG_NAMED_VALUE_INT),  # MAV_DATA_STREAM_EXTENDED_STATUS
     6: (MSG_LOCAL_POSITION_NED, MSG_ODOMETRY),  # MAV_DATA_STREAM_POSITION
     10: (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION),  # MAV_DATA_STREAM_EXTRA1
 }
 """REQUEST_DATA_STREAM groups, modelled on ArduPilot's (RAW_IMU in RAW_SENSORS, SYS_STATUS in
 EXTENDED_STATUS, LOCAL_POSITION_NED in POSITION, ATTITUDE in EXTRA1); ODOMETRY, the position
-with its covariances, goes with LOCAL_POSITION_NED. 0 (ALL) means all of them."""
+with its covariances, goes with LOCAL_POSITION_NED, and the estimator flags with SYS_STATUS.
+0 (ALL) means all of them."""
 DATA_STREAM_ALL = 0
 
 _EPSILON_S = 1e-9

@@ -13,7 +13,7 @@ import numpy as np
 
 from bridge.mavlink import EndpointSettings, MavlinkEndpoint
 from bridge.mavlink.connection import open_connection, read_pending
-from bridge.records import Estimate, ImuSample, RawSample
+from bridge.records import Estimate, EstimatorFlags, ImuSample, RawSample
 
 GCS_SYSTEM = 255
 GCS_COMPONENT = 190
@@ -208,6 +208,7 @@ def make_estimate(
     velocity_mps: Iterable[float] = (0.0, 0.0, 0.0),
     position_m: Iterable[float] = (0.0, 0.0, 0.0),
     mag_heading_rad: float = math.nan,
+    flags: EstimatorFlags = EstimatorFlags.INITIALISED,
 ) -> Estimate:
     return Estimate(
         time_s=time_s,
@@ -217,6 +218,7 @@ def make_estimate(
         velocity_mps=np.array(list(velocity_mps), dtype=float),
         position_m=np.array(list(position_m), dtype=float),
         mag_heading_rad=mag_heading_rad,
+        flags=flags,
     )
 
 

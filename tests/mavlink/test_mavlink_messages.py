@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from mavlink_testkit import make_estimate, make_sample, of_type
+from mavlink_testkit import connect, make_estimate, make_sample, of_type
 
 from bridge.mavlink import messages
-from bridge.records import LinkHealth, RawSample
+from bridge.records import EstimatorFlags, LinkHealth, RawSample
 
 F32 = 1e-6  # relative tolerance of float32 fields
 
@@ -309,6 +309,39 @@ def test_mag_heading_named_value_and_skipped_while_nan(linked, clock):
     msgs = received_after(endpoint, peer, run)
     assert len(of_type(msgs, "HEARTBEAT")) == 5
     assert of_type(msgs, "NAMED_VALUE_FLOAT") == []
+
+
+def test_estimator_flags_at_1_hz_and_at_once_when_they_change(linked):
+    endpoint, peer = linked
+    still = EstimatorFlags.INITIALISED | EstimatorFlags.AT_REST
+    moving = EstimatorFlags.INITIALISED | EstimatorFlags.MAG_DISTURBED
+
+    def run():
+        for k in range(600):  # 3 s at 200 Hz; the flags change at 1.5 s
+            t = 20.0 + k / 200.0
+            endpoint.publish(make_sample(t), make_estimate(t, flags=still if k < 300 else moving))
+            if k % 8 == 7:
+                peer.read()
+
+    flags = of_type(received_after(endpoint, peer, run), "NAMED_VALUE_INT")
+    assert {m.name for m in flags} == {messages.ESTIMATOR_FLAGS_NAME}
+    got = [(m.time_boot_ms, m.value) for m in flags]
+    # 1 Hz from the first sample, plus the change at 21.5 s at once.
+    assert got == [(20000, int(still)), (21000, int(still)), (21500, int(moving)), (22000, 9)]
+    assert EstimatorFlags(got[-1][1]) == moving
+
+
+def test_estimator_flags_stream_off_stays_off_on_change(peers, endpoints, clock):
+    peer = peers()
+    endpoint = endpoints(peer.bridge_output, clock=clock, estimator_flags_rate_hz=0.0)
+    endpoint.set_sample_rate(200.0)
+    connect(peer, endpoint)
+
+    def run():
+        for k, flags in enumerate((EstimatorFlags.NONE, EstimatorFlags.INITIALISED)):
+            endpoint.publish(make_sample(k / 200.0), make_estimate(k / 200.0, flags=flags))
+
+    assert of_type(received_after(endpoint, peer, run), "NAMED_VALUE_INT") == []
 
 
 def test_short_statustext_is_one_message(linked):
