@@ -15,6 +15,3 @@ class BridgeClock:
 
     def __call__(self) -> float:
         return time.monotonic() - self._t0
-
-    def to_monotonic(self, t_s: float) -> float:
-        return self._t0 + t_s

@@ -1,8 +1,11 @@
 """MPU-9250 / AK8963 constants and the conversions between counts and physical units.
 
 Shared by the units stage (counts -> SI) and the simulator's sensor model (SI -> counts), so the
-two can never disagree. Sources: InvenSense PS-MPU-9250A-01 r1.0, RM-MPU-9250A-00 r1.4, AKM AK8963
-datasheet (see FACTS.md).
+two can never disagree. Sources: InvenSense PS-MPU-9250A-01 r1.0 (product specification: sensitivity
+per range, temperature 333.87 LSB/degC with 21 degC at 0 LSB), RM-MPU-9250A-00 r1.4 (register map:
+WHO_AM_I 0x75 reads 0x71, 0x73 on the MPU-9255), and the AKM AK8963 datasheet (WIA reads 0x48;
+0.15 uT/LSB in 16-bit mode, +/-32760 counts; fuse-ROM sensitivity adjustment ASA; its X axis is
+the accelerometer's Y and its Z points the other way). docs/HARDWARE.md collects these facts.
 """
 
 from __future__ import annotations

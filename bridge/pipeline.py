@@ -13,6 +13,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from bridge import mpu9250
 from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet, Calibrator
 from bridge.clock import BridgeClock
 from bridge.fusion.interface import DEFAULT_ESTIMATOR, Estimator, create_estimator
@@ -41,6 +42,8 @@ log = logging.getLogger(__name__)
 
 MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
+_MODELS = {mpu9250.WHO_AM_I_MPU9250: "MPU-9250", mpu9250.WHO_AM_I_MPU9255: "MPU-9255"}
+"""The sensors the firmware supports, by WHO_AM_I."""
 
 
 @dataclass(frozen=True)
@@ -210,7 +213,7 @@ class Pipeline:
         self.units.set_device_info(info)
         self.timebase.set_nominal_rate(info.rate_hz)
         self.endpoint.set_sample_rate(info.rate_hz)
-        model = {0x71: "MPU-9250", 0x73: "MPU-9255"}.get(info.who_am_i, f"0x{info.who_am_i:02X}")
+        model = _MODELS.get(info.who_am_i, f"0x{info.who_am_i:02X}")
         # Short enough for one STATUSTEXT (50 characters).
         text = (
             f"{model} fw {'.'.join(map(str, info.firmware_version))} {info.rate_hz}Hz "
@@ -219,10 +222,16 @@ class Pipeline:
         if first:
             log.info("device: %s", text)
             self.endpoint.statustext(MAV_SEVERITY_INFO, text)
-        if info.who_am_i not in (0x71, 0x73):
-            self._warn(f"unexpected WHO_AM_I 0x{info.who_am_i:02X} (expected 0x71 or 0x73)")
+        if info.who_am_i not in _MODELS:
+            expected = " or ".join(f"0x{code:02X}" for code in _MODELS)
+            self._warn(f"unexpected WHO_AM_I 0x{info.who_am_i:02X} (expected {expected})")
         if not info.mag_present:
             self._warn("magnetometer (AK8963) not answering: heading from the gyro only")
+        elif info.ak8963_wia != mpu9250.AK8963_WIA:
+            self._warn(
+                f"unexpected AK8963 WIA 0x{info.ak8963_wia:02X} "
+                f"(expected 0x{mpu9250.AK8963_WIA:02X}): is this an MPU-9250?"
+            )
 
     def reset_estimator(self) -> None:
         """The report's ``reset``: restart the estimator, zero position and initial heading."""

@@ -32,6 +32,8 @@ from bridge.records import (
 from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
 
 _MAG_INVALID = MagStatus.OVERFLOW | MagStatus.ERROR
+_MAG_TO_ACCEL = np.array([mpu9250.mag_to_accel_axes(*e) for e in np.eye(3)]).T
+"""``mpu9250.mag_to_accel_axes`` as a matrix (its columns are the images of the unit vectors)."""
 
 
 @dataclass(frozen=True)
@@ -72,8 +74,7 @@ class UnitConverter:
         self._gyro_m = board * gyro_scale
         self._accel_m = board * accel_scale
         per_axis = [mpu9250.asa_factor(a) * mpu9250.MAG_UT_PER_LSB_16BIT for a in asa]
-        ak_to_accel = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-        self._mag_m = board @ ak_to_accel @ np.diag(per_axis)
+        self._mag_m = board @ _MAG_TO_ACCEL @ np.diag(per_axis)
 
     def set_device_info(self, info: DeviceInfo) -> None:
         """Use the ranges and ASA values the firmware reported."""

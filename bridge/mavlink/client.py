@@ -13,7 +13,7 @@ import select
 import time
 from typing import Any
 
-from bridge.mavlink import commands, messages, streams
+from bridge.mavlink import commands, status_messages, streams
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
 
 CLIENT_SYSTEM_ID = 255
@@ -80,7 +80,11 @@ class _HeadingRequest:
                 self._bridge = source
         elif kind == "NAMED_VALUE_FLOAT":
             from_bridge = self._bridge is None or source == self._bridge
-            if from_bridge and msg.name == messages.MAG_HEADING_NAME and math.isfinite(msg.value):
+            if (
+                from_bridge
+                and msg.name == status_messages.MAG_HEADING_NAME
+                and math.isfinite(msg.value)
+            ):
                 self._heading = float(msg.value)
         elif kind == "COMMAND_ACK":
             if msg.command != commands.MAV_CMD_REQUEST_MESSAGE or source != self._bridge:

@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from bridge.mavlink import messages
+from bridge.mavlink import status_messages
 from bridge.mavlink.streams import MSG_AUTOPILOT_VERSION, MSG_MESSAGE_INTERVAL
 
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
@@ -159,7 +159,7 @@ def _get_message_interval(cmd: Command, link: CommandLink) -> CommandOutcome:
     msg_id = whole_number(cmd.params[0])
     if msg_id is None or not (0 <= msg_id <= 0xFFFF):
         return CommandOutcome(MAV_RESULT_DENIED)
-    reply = messages.message_interval(msg_id, link.stream_interval_us(msg_id))
+    reply = status_messages.message_interval(msg_id, link.stream_interval_us(msg_id))
     return CommandOutcome(MAV_RESULT_ACCEPTED, (reply,))
 
 

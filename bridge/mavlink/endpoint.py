@@ -22,8 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from bridge.mavlink import commands, messages, streams
+from bridge.mavlink import commands, messages, status_messages, streams
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
+from bridge.mavlink.links import ConnectionStats, EndpointStats, Link
+from bridge.mavlink.requests import EndpointRequest, ResetEstimator
 from bridge.mavlink.streams import StreamSchedule
 from bridge.records import Estimate, ImuSample, LinkHealth
 
@@ -108,117 +110,6 @@ _RATE_FIELDS = (
 DEFAULT_ENDPOINT_SETTINGS = EndpointSettings()
 
 
-@dataclass(frozen=True)
-class EndpointRequest:
-    """Something a ground station asked for that the pipeline has to do.
-
-    ``source_system``/``source_component`` identify the requester, ``connection`` the
-    connection string it came in on.
-    """
-
-    source_system: int
-    source_component: int
-    connection: str
-
-
-@dataclass(frozen=True)
-class ResetEstimator(EndpointRequest):
-    """Restart the estimator from scratch (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, reboot); it was
-    acknowledged ACCEPTED already."""
-
-
-@dataclass(frozen=True)
-class ConnectionStats:
-    """Traffic of one connection since it was opened.
-
-    ``packets_sent`` counts packets handed to the connection (a udpin connection with no ground
-    station yet has nobody to deliver to). ``bad_packets`` counts undecodable input (garbage, bad
-    CRC, truncated packets); ``send_errors``/``receive_errors`` I/O errors.
-    """
-
-    connection: str
-    packets_sent: int
-    packets_received: int
-    bad_packets: int
-    send_errors: int
-    receive_errors: int
-
-
-@dataclass(frozen=True)
-class EndpointStats:
-    connections: tuple[ConnectionStats, ...]
-
-    @property
-    def packets_sent(self) -> int:
-        return sum(c.packets_sent for c in self.connections)
-
-    @property
-    def packets_received(self) -> int:
-        return sum(c.packets_received for c in self.connections)
-
-    @property
-    def bad_packets(self) -> int:
-        return sum(c.bad_packets for c in self.connections)
-
-
-class _Link:
-    """One open connection: the pymavlink file, its stream schedule and its counters.
-
-    Implements ``commands.CommandLink`` for commands that arrive on it.
-    """
-
-    def __init__(self, url: str, conn: Any, schedule: StreamSchedule, endpoint: MavlinkEndpoint):
-        self.url = url
-        self.conn = conn
-        self.schedule = schedule
-        self._endpoint = endpoint
-        self.packets_sent = 0
-        self.packets_received = 0
-        self.bad_packets = 0
-        self.send_errors = 0
-        self.receive_errors = 0
-        self.last_receive_error = ""
-        """Logged once per distinct error, so a dead serial port does not flood the log."""
-        self.highres_mag_seq = 0
-        """The endpoint's magnetometer reading count at this link's last HIGHRES_IMU."""
-
-    def send(self, msg: Any) -> None:
-        try:
-            self.conn.mav.send(msg)
-        except OSError as exc:
-            self.send_errors += 1
-            if self.send_errors == 1:
-                log.warning("sending on MAVLink connection %s failed: %s", self.url, exc)
-            return
-        self.packets_sent += 1
-
-    def stats(self) -> ConnectionStats:
-        return ConnectionStats(
-            connection=self.url,
-            packets_sent=self.packets_sent,
-            packets_received=self.packets_received,
-            bad_packets=self.bad_packets,
-            send_errors=self.send_errors,
-            receive_errors=self.receive_errors,
-        )
-
-    # commands.CommandLink
-    def knows_stream(self, msg_id: int) -> bool:
-        return self.schedule.knows(msg_id)
-
-    def set_stream_interval(self, msg_id: int, interval_s: float | None) -> None:
-        self.schedule.set_interval(msg_id, interval_s)
-
-    def reset_stream_interval(self, msg_id: int) -> None:
-        self.schedule.reset_to_default(msg_id)
-
-    def stream_interval_us(self, msg_id: int) -> int:
-        return self.schedule.interval_us(msg_id)
-
-    def build_once(self, msg_id: int) -> tuple[int, Any | None]:
-        return self._endpoint._build_once(self, msg_id)
-
-
 class MavlinkEndpoint:
     """The bridge's MAVLink endpoint. See the module docstring for how the pipeline drives it.
 
@@ -239,7 +130,7 @@ class MavlinkEndpoint:
                 return time.monotonic() - start
 
         self._clock: Callable[[], float] = clock
-        self._links: list[_Link] = []
+        self._links: list[Link] = []
         self._open = False
         self._health: LinkHealth | None = None
         self._sample: ImuSample | None = None
@@ -278,12 +169,12 @@ class MavlinkEndpoint:
             if url in seen:
                 raise EndpointError(f"MAVLink output {url!r} is listed twice")
             seen.add(url)
-        links: list[_Link] = []
+        links: list[Link] = []
         try:
             for url in outputs:
                 conn = open_connection(url, self._settings.system_id, self._settings.component_id)
                 schedule = StreamSchedule(self._settings.default_rates_hz(), self._sample_period_s)
-                links.append(_Link(url, conn, schedule, self))
+                links.append(Link(url, conn, schedule, self._build_once))
         except EndpointError:
             for link in links:
                 link.conn.close()
@@ -357,16 +248,16 @@ class MavlinkEndpoint:
         for link in self._links:
             if link.schedule.due(streams.MSG_HEARTBEAT, now_s):
                 if streams.MSG_HEARTBEAT not in built:
-                    built[streams.MSG_HEARTBEAT] = messages.heartbeat(self._health)
+                    built[streams.MSG_HEARTBEAT] = status_messages.heartbeat(self._health)
                 link.send(built[streams.MSG_HEARTBEAT])
             if link.schedule.due(streams.MSG_SYS_STATUS, now_s):
                 if streams.MSG_SYS_STATUS not in built:
-                    built[streams.MSG_SYS_STATUS] = messages.sys_status(self._health)
+                    built[streams.MSG_SYS_STATUS] = status_messages.sys_status(self._health)
                 link.send(built[streams.MSG_SYS_STATUS])
             if link.schedule.due(streams.MSG_NAMED_VALUE_FLOAT, now_s) and math.isfinite(heading):
                 if streams.MSG_NAMED_VALUE_FLOAT not in built:
-                    built[streams.MSG_NAMED_VALUE_FLOAT] = messages.named_value_float(
-                        now_s, messages.MAG_HEADING_NAME, heading
+                    built[streams.MSG_NAMED_VALUE_FLOAT] = status_messages.named_value_float(
+                        now_s, status_messages.MAG_HEADING_NAME, heading
                     )
                 link.send(built[streams.MSG_NAMED_VALUE_FLOAT])
 
@@ -401,10 +292,10 @@ class MavlinkEndpoint:
         may come from the device) is clamped rather than refused."""
         severity = min(max(int(severity), 0), 7)
         text_id = 0
-        if len(messages.split_statustext(text)) > 1:
+        if len(status_messages.split_statustext(text)) > 1:
             self._text_id = self._text_id % messages.UINT16_MAX + 1
             text_id = self._text_id
-        chunks = messages.statustext(severity, text, text_id)
+        chunks = status_messages.statustext(severity, text, text_id)
         if not self._open:
             log.debug("endpoint closed, STATUSTEXT not sent: %s", text)
             return
@@ -428,7 +319,7 @@ class MavlinkEndpoint:
             return math.nan
         return float(self._estimate.mag_heading_rad)
 
-    def _sample_message(self, link: _Link, msg_id: int, built: dict[tuple[int, bool], Any]) -> Any:
+    def _sample_message(self, link: Link, msg_id: int, built: dict[tuple[int, bool], Any]) -> Any:
         sample, estimate = self._sample, self._estimate
         if sample is None or estimate is None:
             return None
@@ -454,24 +345,26 @@ class MavlinkEndpoint:
         elif msg_id == streams.MSG_ODOMETRY:
             msg = messages.odometry(sample.time_s, estimate, self._estimator_resets)
         elif msg_id == streams.MSG_NAMED_VALUE_INT:
-            msg = messages.estimator_flags(sample.time_s, estimate)
+            msg = status_messages.estimator_flags(sample.time_s, estimate)
         else:
             raise KeyError(f"message {msg_id} is not sample-driven")
         built[key] = msg
         return msg
 
-    def _build_once(self, link: _Link, msg_id: int) -> tuple[int, Any | None]:
+    def _build_once(self, link: Link, msg_id: int) -> tuple[int, Any | None]:
         """A one-shot message for REQUEST_MESSAGE, with the MAV_RESULT to acknowledge."""
         if msg_id == streams.MSG_HEARTBEAT:
-            return commands.MAV_RESULT_ACCEPTED, messages.heartbeat(self._health)
+            return commands.MAV_RESULT_ACCEPTED, status_messages.heartbeat(self._health)
         if msg_id == streams.MSG_SYS_STATUS:
-            return commands.MAV_RESULT_ACCEPTED, messages.sys_status(self._health)
+            return commands.MAV_RESULT_ACCEPTED, status_messages.sys_status(self._health)
         if msg_id == streams.MSG_AUTOPILOT_VERSION:
-            return commands.MAV_RESULT_ACCEPTED, messages.autopilot_version()
+            return commands.MAV_RESULT_ACCEPTED, status_messages.autopilot_version()
         if msg_id == streams.MSG_NAMED_VALUE_FLOAT:
             heading = self._heading_rad()
             if math.isfinite(heading):
-                msg = messages.named_value_float(self._clock(), messages.MAG_HEADING_NAME, heading)
+                msg = status_messages.named_value_float(
+                    self._clock(), status_messages.MAG_HEADING_NAME, heading
+                )
                 return commands.MAV_RESULT_ACCEPTED, msg
             if self._health is not None and not self._health.mag_present:
                 return commands.MAV_RESULT_FAILED, None  # no magnetometer: waiting will not help
@@ -485,7 +378,7 @@ class MavlinkEndpoint:
             return commands.MAV_RESULT_ACCEPTED, msg
         return commands.MAV_RESULT_DENIED, None
 
-    def _handle(self, link: _Link, msg: Any, requests: list[EndpointRequest]) -> None:
+    def _handle(self, link: Link, msg: Any, requests: list[EndpointRequest]) -> None:
         src_system, src_component = msg.get_srcSystem(), msg.get_srcComponent()
         us = (self._settings.system_id, self._settings.component_id)
         if (src_system, src_component) == us:
@@ -499,10 +392,10 @@ class MavlinkEndpoint:
             self._handle_request_data_stream(link, msg)
         elif kind == "PING" and msg.target_system == 0 and msg.target_component == 0:
             # A request (targets 0); a PING with targets is someone's response: not for us.
-            link.send(messages.ping_reply(msg.time_usec, msg.seq, src_system, src_component))
+            link.send(status_messages.ping_reply(msg.time_usec, msg.seq, src_system, src_component))
 
     def _handle_command(
-        self, link: _Link, cmd: commands.Command, requests: list[EndpointRequest]
+        self, link: Link, cmd: commands.Command, requests: list[EndpointRequest]
     ) -> None:
         system_id, component_id = self._settings.system_id, self._settings.component_id
         if not commands.addressed_to_us(
@@ -511,7 +404,7 @@ class MavlinkEndpoint:
             return
         outcome = commands.handle_command(cmd, link, component_id)
         link.send(
-            messages.command_ack(
+            status_messages.command_ack(
                 cmd.command, outcome.result, cmd.source_system, cmd.source_component
             )
         )
@@ -523,7 +416,7 @@ class MavlinkEndpoint:
             self._estimator_resets += 1
             requests.append(ResetEstimator(cmd.source_system, cmd.source_component, link.url))
 
-    def _handle_request_data_stream(self, link: _Link, msg: Any) -> None:
+    def _handle_request_data_stream(self, link: Link, msg: Any) -> None:
         system_id, component_id = self._settings.system_id, self._settings.component_id
         if not commands.addressed_to_us(
             msg.target_system, msg.target_component, system_id, component_id

@@ -32,7 +32,6 @@ MAX_PACKET_LEN = 254
 """Largest packet before COBS; its encoding is at most 255 bytes plus the 0x00 delimiter."""
 MAX_TEXT_LEN = 200
 """Most UTF-8 bytes in a TEXT packet's text."""
-SEQ_MODULO = 1 << 16
 
 SAMPLE_PAYLOAD_LEN = 25
 INFO_PAYLOAD_LEN = 16

@@ -51,8 +51,10 @@ _GONE_ERRNOS = frozenset({errno.ENXIO, errno.ENODEV, errno.EIO})
 class SerialSettings:
     """Where the device is and how to talk to it.
 
-    ``baud`` 500000 is exact on a 16 MHz AVR and on CH340/FT232 converters (see FACTS.md); the
-    2015 text firmware uses 115200. Reconnect backoff doubles from ``reconnect_initial_s`` to at
+    ``baud`` 500000 is exact on a 16 MHz AVR (the UART divides 16 MHz by 8 * (UBRR + 1) in
+    double-speed mode: UBRR 3 gives 500000 exactly, while 115200 needs UBRR 16, which gives
+    117647, 2.1 % fast) and on CH340/FT232 USB converters; the 2015 text firmware uses 115200
+    (docs/HARDWARE.md). Reconnect backoff doubles from ``reconnect_initial_s`` to at
     most ``reconnect_max_s`` seconds between attempts. ``write_timeout_s`` bounds how long one
     host command may wait for the OS buffer before it is dropped and counted.
     """

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mavlink_testkit import connect, make_estimate, make_sample, of_type
 
-from bridge.mavlink import messages
+from bridge.mavlink import messages, status_messages
 from bridge.records import EstimatorFlags, LinkHealth, RawSample
 
 F32 = 1e-6  # relative tolerance of float32 fields
@@ -199,7 +199,7 @@ HEALTHY = LinkHealth(
     ],
 )
 def test_sensor_bits_table(health, present, healthy):
-    assert messages.sensor_bits(health) == (present, present, healthy)
+    assert status_messages.sensor_bits(health) == (present, present, healthy)
 
 
 def test_sys_status_bits_and_counters(linked, clock):
@@ -324,7 +324,7 @@ def test_estimator_flags_at_1_hz_and_at_once_when_they_change(linked):
                 peer.read()
 
     flags = of_type(received_after(endpoint, peer, run), "NAMED_VALUE_INT")
-    assert {m.name for m in flags} == {messages.ESTIMATOR_FLAGS_NAME}
+    assert {m.name for m in flags} == {status_messages.ESTIMATOR_FLAGS_NAME}
     got = [(m.time_boot_ms, m.value) for m in flags]
     # 1 Hz from the first sample, plus the change at 21.5 s at once.
     assert got == [(20000, int(still)), (21000, int(still)), (21500, int(moving)), (22000, 9)]
@@ -373,12 +373,12 @@ def test_long_statustext_is_chunked_with_one_id(linked):
 
 def test_statustext_chunks_split_on_character_boundaries():
     text = "é" * 30  # 60 UTF-8 bytes
-    chunks = messages.split_statustext(text)
+    chunks = status_messages.split_statustext(text)
     assert [len(c) for c in chunks] == [50, 10]
     assert b"".join(chunks).decode("utf-8") == text
     assert all(c.decode("utf-8") for c in chunks)
     odd = "a" + "é" * 30  # a two-byte character would straddle byte 50
-    chunks = messages.split_statustext(odd)
+    chunks = status_messages.split_statustext(odd)
     assert [len(c) for c in chunks] == [49, 12]
     assert "".join(c.decode("utf-8") for c in chunks) == odd
 
@@ -388,7 +388,7 @@ def test_statustext_severity_is_clamped_at_the_endpoint_and_checked_below(linked
     endpoint.statustext(9, "from a confused device")
     assert peer.wait_type("STATUSTEXT").severity == 7
     with pytest.raises(ValueError, match=r"MAV_SEVERITY 0\.\.7"):
-        messages.statustext(9, "x", 0)
+        status_messages.statustext(9, "x", 0)
 
 
 def test_conversion_helpers():
@@ -400,7 +400,7 @@ def test_conversion_helpers():
     assert messages.time_usec(0.000_001_4) == 1
     assert messages.time_usec(math.nan) == 0 and messages.time_boot_ms(math.inf) == 0
     assert messages.temperature_cdegc(-0.004) == 1 and messages.temperature_cdegc(-12.345) == -1234
-    assert messages.software_version_word("1.2.3") == 0x010203FF
-    assert messages.software_version_word("0.4.0.dev1") == 0x00040000
+    assert status_messages.software_version_word("1.2.3") == 0x010203FF
+    assert status_messages.software_version_word("0.4.0.dev1") == 0x00040000
     assert pytest.approx(1000.0) == messages.MG_PER_MPS2 * 9.80665
     np.testing.assert_allclose(messages.GAUSS_PER_UT * np.array([100.0]), [1.0])
