@@ -39,6 +39,7 @@ import argparse
 import bisect
 import dataclasses
 import gc
+import itertools
 import math
 import os
 import platform
@@ -60,7 +61,8 @@ from bridge.protocol.decoder import FrameDecoder
 from bridge.protocol.text import format_sample
 from bridge.records import DeviceInfo, Estimate, ImuSample, RawSample
 from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
-from bridge.sources.capture import MAGIC, CaptureSource, iter_capture
+from bridge.source_factory import SourceSettings, open_source
+from bridge.sources.capture import MAGIC, iter_capture
 from bridge.timebase import Timebase
 from bridge.units import UnitConverter
 
@@ -349,21 +351,35 @@ def endpoint_settings(port: int, stream_rate_hz: float | None) -> EndpointSettin
     )
 
 
-def expected_packets(samples: int, settings: EndpointSettings) -> tuple[int, int]:
-    """(fewest, most) datagrams ``publish`` sends for ``samples`` samples at ``RATE_HZ``.
+def expected_packets(
+    samples: int, settings: EndpointSettings, flag_changes: int = 0
+) -> tuple[int, int]:
+    """(fewest, most) datagrams ``publish`` sends for ``samples`` samples at ``RATE_HZ``, whose
+    estimates change their flags ``flag_changes`` times.
 
-    At most: each stream on the first sample, then on every (RATE_HZ / rate)-th one. A few less
+    At most: each stream on the first sample, then on every (RATE_HZ / rate)-th one, and the
+    estimator flags once more at every change (fewer when a change falls on a due one). A few less
     when the timebase pulls two sample times together (its offset steps down when a read ends
     just after a packet, as the last, shorter read does): a stream due on the second of them
     waits for the next sample. 2 % covers that with a wide margin; a broken stream table would
     be far outside it.
     """
     rates_hz = (settings.imu_rate_hz,) * 3 + (settings.attitude_rate_hz,) * 2
-    most = sum(
+    most = flag_changes + sum(
         math.ceil(samples / round(RATE_HZ / r))
-        for r in (*rates_hz, settings.position_rate_hz, settings.position_rate_hz)
+        for r in (
+            *rates_hz,
+            settings.position_rate_hz,
+            settings.position_rate_hz,
+            settings.estimator_flags_rate_hz,
+        )
     )
     return math.floor(0.98 * most), most
+
+
+def flag_changes(estimates: Sequence[Estimate]) -> int:
+    """How often the estimator flags change from one estimate to the next."""
+    return sum(a.flags != b.flags for a, b in itertools.pairwise(estimates))
 
 
 def mavlink_stage(port: int, stream_rate_hz: float | None) -> Stage:
@@ -388,7 +404,7 @@ def mavlink_stage(port: int, stream_rate_hz: float | None) -> Stage:
             endpoint.close()
         (link,) = endpoint.stats.connections
         _check("mavlink publish (send errors)", link.send_errors, 0)
-        fewest, most = expected_packets(w.samples, settings)
+        fewest, most = expected_packets(w.samples, settings, flag_changes(w.estimates))
         _check("mavlink publish (datagrams)", link.packets_sent, most, low=fewest)
 
     return stage
@@ -404,7 +420,8 @@ def pipeline_stage(name: str, port: int) -> Stage:
         )
         clock = SampleClock()
         # The source is never read: the chunks are handed to process() directly.
-        pipeline = Pipeline(CaptureSource(w.capture_path, speed=0), settings, clock=clock)
+        source = open_source(SourceSettings(capture=str(w.capture_path), capture_speed=0.0))
+        pipeline = Pipeline(source.source, settings, clock=clock)
         pipeline.endpoint.open()
         chunks = w.binary_chunks
 
