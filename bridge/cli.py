@@ -45,7 +45,8 @@ examples:
 
 Point QGroundControl, Mission Planner or MAVProxy (mavproxy.py --master=udpin:127.0.0.1:14550)
 at UDP port 14550. Messages: HEARTBEAT, SYS_STATUS, RAW_IMU, SCALED_IMU, HIGHRES_IMU, ATTITUDE,
-ATTITUDE_QUATERNION, LOCAL_POSITION_NED (rates settable with SET_MESSAGE_INTERVAL).
+ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY, and NAMED_VALUE_INT EST_FLAGS (the estimator's
+state bits); rates settable with SET_MESSAGE_INTERVAL.
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1=1 resets the estimator (position and heading).
 """
 
