@@ -2,7 +2,6 @@
 
 The app owns nothing but the screens; the MAVLink link is a ``tui.client.MavlinkClient``, made
 here from a connection string or handed in (tests, a caller that wants to keep the link).
-Further screens (calibration walkthroughs) are pushed on top of the monitor.
 """
 
 from __future__ import annotations
@@ -12,8 +11,11 @@ from typing import ClassVar
 from textual.app import App
 from textual.binding import Binding, BindingType
 
-from tui.client import DEFAULT_URL, SEVERITY_ERROR, EndpointError, MavlinkClient
+from bridge.mavlink.connection import EndpointError
+from tui.client import MavlinkClient
+from tui.mavlink_names import SEVERITY_ERROR
 from tui.screens.monitor import MonitorScreen
+from tui.settings import DEFAULT_URL
 
 __all__ = ["MonitorApp", "run_monitor"]
 

@@ -15,6 +15,7 @@ from tui_testkit import (
     MAG_UT,
     TEMPERATURE_C,
     BridgeThread,
+    PeerVehicle,
     free_udp_port,
     wait_for,
 )
@@ -22,14 +23,12 @@ from tui_testkit import (
 from bridge.mavlink import EndpointError, mavutil
 from bridge.mavlink.connection import open_connection, read_pending
 from bridge.mavlink.endpoint import ResetEstimator
-from tui.client import (
-    MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
-    ClientSettings,
-    LogEntry,
-    MavlinkClient,
-    RateMeter,
-    StatustextAssembler,
-)
+from tui.client import MavlinkClient
+from tui.commands import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+from tui.event_log import LogEntry
+from tui.rate_meter import RateMeter
+from tui.settings import ClientSettings
+from tui.statustext import StatustextAssembler
 
 
 def reference_rate_hz(arrivals: list[float], now_s: float, window_s: float) -> float:
@@ -140,6 +139,19 @@ def test_client_keeps_the_latest_of_every_message_and_measures_rates():
     assert snap.message_ids["HIGHRES_IMU"] == 105
     assert snap.bad_packets == 0
     assert "bridge heartbeat from 1/1" in texts(client)
+
+
+def test_named_ints_keep_the_latest_value_and_bridge_time_of_each_name():
+    port = free_udp_port()
+    with MavlinkClient(f"udpin:127.0.0.1:{port}") as client, PeerVehicle(port) as peer:
+        peer.named_int("EST_FLAGS", 5, 1000)
+        peer.named_int("OTHER", -3, 2000)
+        peer.named_int("EST_FLAGS", 7, 3000)
+        wait_for(lambda: client.snapshot().counts.get("NAMED_VALUE_INT", 0) >= 3)
+        named = client.snapshot().named_ints
+    assert (named["EST_FLAGS"].value, named["EST_FLAGS"].time_boot_ms) == (7, 3000)
+    assert (named["OTHER"].value, named["OTHER"].time_boot_ms) == (-3, 2000)
+    assert all(0.0 <= v.age_s < 3.0 for v in named.values())
 
 
 def test_statustext_lines_reach_the_log_with_severity_and_utf8_intact():

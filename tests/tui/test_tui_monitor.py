@@ -33,7 +33,8 @@ from tui_testkit import (
 from bridge.mavlink import EndpointError
 from bridge.mavlink.endpoint import ResetEstimator
 from tui.app import MonitorApp, run_monitor
-from tui.client import ClientSettings, MavlinkClient
+from tui.client import MavlinkClient
+from tui.settings import ClientSettings
 from tui.widgets.attitude import AttitudePanel
 from tui.widgets.rate_table import RateTable
 from tui.widgets.readouts import (
@@ -119,6 +120,12 @@ def test_monitor_shows_what_the_bridge_publishes():
 
 
 def test_rates_table_lists_every_stream_with_its_rate():
+    """The table shows each type's id, count and the client's measured rate. The rates the
+    bridge thread achieves depend on the machine's load (the RateMeter's accuracy has tests of
+    its own, and the client test checks the nominal rates without a UI competing for the
+    interpreter), so here the shown rate is checked against the client's own measurement of the
+    same instant and against what the stream's configuration allows."""
+
     async def scenario() -> None:
         port = free_udp_port()
         url = f"udpin:127.0.0.1:{port}"
@@ -138,10 +145,14 @@ def test_rates_table_lists_every_stream_with_its_rate():
                     ),
                     timeout_s=4.0,
                 )
+                # No await in between: no timer refresh, and the client's rates of this same
+                # moment (they move by about one arrival in the time this takes).
+                app.screen.refresh_view()
                 shown = rows()
+                measured = client.snapshot()
                 text = screen_text(app)
 
-        expected = {
+        configured_hz = {
             "ATTITUDE": ("30", 50.0),
             "ATTITUDE_QUATERNION": ("31", 50.0),
             "HIGHRES_IMU": ("105", 50.0),
@@ -150,11 +161,21 @@ def test_rates_table_lists_every_stream_with_its_rate():
             "HEARTBEAT": ("0", 1.0),
             "SYS_STATUS": ("1", 1.0),
         }
-        for kind, (msg_id, rate_hz) in expected.items():
+        for kind, (msg_id, rate_hz) in configured_hz.items():
             _, shown_id, shown_rate, count = shown[kind]
             assert shown_id == msg_id, kind
-            assert float(shown_rate) == pytest.approx(rate_hz, rel=0.25), kind
-            assert int(count) >= 2, kind
+            assert float(shown_rate) == pytest.approx(
+                measured.rates_hz[kind], rel=0.05, abs=0.06
+            ), kind
+            assert 0.0 < float(shown_rate) <= 1.25 * rate_hz, kind
+            assert 2 <= int(count) <= measured.counts[kind], kind
+        # The clock-driven streams keep their rate under load (a 1 Hz stream is late by a
+        # fraction of its period at worst); the sample-driven ones share one schedule.
+        for kind in ("HEARTBEAT", "SYS_STATUS"):
+            assert float(shown[kind][2]) == pytest.approx(1.0, rel=0.25), kind
+        attitude_hz = float(shown["ATTITUDE"][2])
+        for kind in ("ATTITUDE_QUATERNION", "HIGHRES_IMU", "SCALED_IMU"):
+            assert float(shown[kind][2]) == pytest.approx(attitude_hz, rel=0.1), kind
         assert "RAW_IMU" not in shown  # the hand-made samples carry no raw record
         assert "message rates" in text and "ATTITUDE" in text
 

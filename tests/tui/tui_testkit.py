@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from bridge.mavlink.connection import open_connection
 from bridge.mavlink.endpoint import EndpointRequest, EndpointSettings, MavlinkEndpoint
 from bridge.records import Estimate, ImuSample, LinkHealth
 
@@ -182,6 +183,30 @@ class BridgeThread:
                     next_s = time.monotonic()  # fell behind: do not try to catch up in a burst
         except BaseException as exc:  # surfaced by stop()
             self.failures.append(exc)
+
+
+class PeerVehicle:
+    """A plain pymavlink peer posing as the bridge (system 1, component 1) that sends only what
+    a test tells it to, when it tells it to: exact values and sequences that the bridge's
+    endpoint, driven by an estimator and its clocks, would not give on demand. It sends to the
+    monitor's udpin ``port``."""
+
+    def __init__(self, port: int, system_id: int = 1, component_id: int = 1):
+        self._conn = open_connection(f"udpout:127.0.0.1:{port}", system_id, component_id)
+
+    def __enter__(self) -> PeerVehicle:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._conn.close()
+
+    def heartbeat(self) -> None:
+        """A HEARTBEAT as the bridge sends it with a device connected: MAV_TYPE_GENERIC,
+        MAV_AUTOPILOT_GENERIC, MAV_STATE_ACTIVE."""
+        self._conn.mav.heartbeat_send(0, 0, 0, 0, 4)
+
+    def named_int(self, name: str, value: int, time_boot_ms: int) -> None:
+        self._conn.mav.named_value_int_send(time_boot_ms, name.encode("ascii"), value)
 
 
 async def wait_until(pilot: Any, condition: Callable[[], bool], timeout_s: float = WAIT_S) -> None:

@@ -1,1 +1,1 @@
-"""Screens of the terminal UI: the live monitor now, calibration walkthroughs later."""
+"""Screens of the terminal UI: ``monitor.MonitorScreen``, the live view of a running bridge."""

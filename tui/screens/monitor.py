@@ -18,6 +18,7 @@ from textual.widgets import Footer, Header
 
 from tui.client import MavlinkClient
 from tui.widgets.attitude import AttitudePanel
+from tui.widgets.estimator import EstimatorReadout
 from tui.widgets.rate_table import RateTable
 from tui.widgets.readouts import HealthReadout, ImuReadout, LinkReadout, PositionReadout
 from tui.widgets.status_log import StatusLog
@@ -27,8 +28,8 @@ DEFAULT_REFRESH_HZ = 5.0
 
 
 class MonitorScreen(Screen[None]):
-    """Link, health, attitude, IMU and position readouts on the left; message rates and the
-    log on the right; the keys in the footer."""
+    """Link, health, attitude, IMU and position readouts on the left; the estimator's state,
+    message rates and the log on the right; the keys in the footer."""
 
     AUTO_FOCUS = None
     """Nothing takes the focus (no focus highlight; every key reaches the bindings)."""
@@ -65,6 +66,7 @@ class MonitorScreen(Screen[None]):
                 yield ImuReadout(id="imu")
                 yield PositionReadout(id="position")
             with Vertical(id="right"):
+                yield EstimatorReadout(id="estimator")
                 yield RateTable(id="rates")
                 yield StatusLog(id="log")
         yield Footer()
@@ -82,6 +84,7 @@ class MonitorScreen(Screen[None]):
         self.query_one(AttitudePanel).show(snapshot)
         self.query_one(ImuReadout).show(snapshot)
         self.query_one(PositionReadout).show(snapshot)
+        self.query_one(EstimatorReadout).show(snapshot)
         self.query_one(RateTable).show(snapshot)
         log = self.query_one(StatusLog)
         log.add(self.client.log_since(log.next_index))

@@ -1,5 +1,5 @@
 """Widgets of the terminal UI: readouts of MAVLink values, the rate table, the log.
 
-Each readout formats one part of a ``tui.client.LinkSnapshot``; the calibration screens reuse
-them next to their own widgets.
+Each readout formats one part of a ``tui.telemetry.LinkSnapshot`` with a pure ``*_lines``
+function (snapshot in, text lines out), so the wording can be tested without a terminal.
 """

@@ -12,7 +12,7 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
 from textual.widgets import Label, Sparkline
 
-from tui.client import LinkSnapshot
+from tui.telemetry import LinkSnapshot
 from tui.widgets.format import STYLE_DIM, Line, deg
 from tui.widgets.readouts import Readout, message_subtitle
 

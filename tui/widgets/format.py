@@ -32,6 +32,8 @@ SEVERITY_STYLES: dict[int, str] = {
 STYLE_GOOD = "green"
 STYLE_BAD = "bold red"
 STYLE_DIM = "dim"
+STYLE_WARNING = "bold black on yellow"
+"""A condition the user should act on, highlighted so it is seen at a glance."""
 STYLE_LABEL = "bold"
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from textual.widgets import DataTable
 
-from tui.client import LinkSnapshot
+from tui.telemetry import LinkSnapshot
 
 COLUMNS: tuple[str, ...] = ("message", "id", "rate Hz", "count")
 

@@ -11,7 +11,8 @@ from collections.abc import Sequence
 from textual.content import Content
 from textual.widgets import Static
 
-from tui.client import LinkSnapshot, mav_state_name
+from tui.mavlink_names import mav_state_name
+from tui.telemetry import LinkSnapshot
 from tui.widgets.format import (
     STYLE_BAD,
     STYLE_DIM,

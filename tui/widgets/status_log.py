@@ -8,7 +8,8 @@ from collections import deque
 from rich.text import Text
 from textual.widgets import RichLog
 
-from tui.client import LogEntry, severity_name
+from tui.event_log import LogEntry
+from tui.mavlink_names import severity_name
 from tui.widgets.format import severity_style
 
 ORIGIN_MARKS = {"vehicle": "bridge ", "monitor": "monitor"}
