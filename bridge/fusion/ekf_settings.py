@@ -1,7 +1,9 @@
 """Parameters of the ``ekf`` estimator, with units and the one default set.
 
-Kept apart from the filter so the settings can be listed, documented and (later) exposed as
-MAVLink parameters without importing the filter's numerics.
+Kept apart from the filter so that its parts in other modules (``rest``, ``field_reference``)
+take the settings without importing the filter, and so that code which only lists, documents or
+overrides parameters (``create_estimator(**settings)``, the command line) does not import the
+filter's numerics.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ class EkfSettings:
     learned from gravity over many turns (within 0.2 % in a minute of tumbling), and a wide prior
     lets a factory-calibrated IMU's scale wander on errors of other origin."""
     gyro_scale_walk_per_sqrt_s: float = 1e-6
+    """Random walk of each gyro scale-factor error, fraction per sqrt(s): lets the scale-factor
+    estimates follow slow change. 1e-6 is 0.006 % in an hour: the scale is all but constant."""
     scale_heading_coupling: float = 0.0
     """Share of the scale-factor uncertainty carried into heading uncertainty. 0: the compass is
     not trusted more for it (see ``gyro_scale_noise_heading_factor``); the learned scale factors
@@ -46,11 +50,17 @@ class EkfSettings:
     max_scale_error: float = 0.03
     """Scale-factor estimates are clamped to +/- this fraction (the MPU-9250's tolerance)."""
     gyro_bias_walk_rads_per_sqrt_s: float = 2e-5
-    """Gyro bias random walk."""
+    """Gyro bias random walk, rad/s per sqrt(s): how fast the bias estimate may follow drift
+    (temperature); 2e-5 is about 0.07 deg/s in an hour."""
     initial_bias_std_rads: float = 1.0 * _DEG
     """Uncertainty of the gyro bias at start (uncalibrated MEMS gyros: about 1 deg/s)."""
     initial_tilt_std_rad: float = 2.0 * _DEG
+    """Uncertainty of roll and pitch from the first accelerometer sample, rad (the device may be
+    moving as it starts); also what a tilt reset (``accel_reset_s``) adds to the tilt variance."""
     initial_heading_std_rad: float = 10.0 * _DEG
+    """Uncertainty of a heading taken from the compass alone, rad: at start, at the first
+    compass reading after a start without one, and when the heading is re-anchored
+    (``mag_gate_reset_s``). The tilt compensation may use a tilt that is still settling."""
     correction_rate_hz: float = 25.0
     """How often the corrections run; prediction runs at every sample."""
 
@@ -100,6 +110,8 @@ class EkfSettings:
     mag_gate: float = 16.0
     """Heading innovations beyond this Mahalanobis distance squared are rejected."""
     mag_gate_agreement_rad: float = 5.0 * _DEG
+    """Rejected heading innovations (``mag_gate``) within this of the first one, rad, agree: a
+    steady offset, not noise (see ``mag_gate_reset_s``)."""
     mag_gate_reset_s: float = 10.0
     """Rejected heading innovations that agree within ``mag_gate_agreement_rad`` for this long
     mean the heading is off, not the field: the heading is re-anchored to the compass."""
@@ -107,9 +119,18 @@ class EkfSettings:
     """Magnetic declination, east positive: yaw is from true north."""
 
     rest_gyro_threshold_rads: float = 2.0 * _DEG
+    """Rest needs the norm of the low-passed gyro reading below this, rad/s (VQF's restThGyr).
+    The reading includes the bias: a gyro biased by more than this is never at rest."""
     rest_accel_threshold_mps2: float = 0.5
+    """Rest needs both the accelerometer's departure from its low-pass and the linear
+    acceleration (specific force in NED plus gravity) below this norm, m/s^2 (VQF's
+    restThAcc)."""
     rest_min_s: float = 1.5
+    """Still this long, s, before it counts as rest; a device still since start rests at once
+    (VQF's restMinT)."""
     rest_filter_tau_s: float = 0.5
+    """Time constant of the first-order low-passes of gyro and accelerometer in rest detection,
+    s (VQF's restFilterTau, there for a second-order Butterworth)."""
     rest_bias_noise_rads: float = 0.02 * _DEG
     """Noise of the mean gyro reading at rest as a measurement of the bias."""
     rest_lookback_s: float = 0.5
@@ -124,3 +145,4 @@ class EkfSettings:
 
 
 DEFAULT_EKF_SETTINGS = EkfSettings()
+"""The one parameter set, used everywhere (tuned once on the BROAD trials, for all of them)."""

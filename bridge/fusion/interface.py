@@ -9,17 +9,23 @@ An estimator is a pure, deterministic object with no I/O. It is fed one sample a
 gyro in rad/s (body FRD), accel specific force in m/s^2 (body FRD, (0, 0, -g) when level),
 mag in any unit (body FRD) or None when the sample has no fresh magnetometer reading, dt in s.
 The same object runs live, in replay, in tests and in benchmarks.
+
+Bad input is never a crash: a sample with a non-finite gyro or accelerometer value is ignored
+(state unchanged), an unusable dt is replaced by ``1 / rate_hz``, and each case is counted in
+``counters``. ``get_state``/``set_state`` snapshot and restore everything the outputs depend on,
+so a replay can rewind: after ``set_state(s)`` the estimator continues exactly as it did from
+the moment ``s`` was taken.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Sequence
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from bridge.records import Estimate
+from bridge.records import Estimate, EstimatorFlags
 
 Vector = Sequence[float] | np.ndarray
 
@@ -60,8 +66,29 @@ class Estimator(Protocol):
     def mag_heading(self) -> float:
         """Latest tilt-compensated magnetic heading in rad (NaN without a magnetometer)."""
 
+    @property
+    def flags(self) -> EstimatorFlags:
+        """What the estimator knows about its own state (bits it does not model stay 0)."""
+
+    @property
+    def counters(self) -> Mapping[str, int]:
+        """Bad-input and event counts since construction (``reset`` keeps them), by name; a
+        read-only copy, so it can be kept and compared with a later one. Every estimator counts
+        ``rejected_samples`` (non-finite gyro or accelerometer: sample ignored) and ``bad_dt``
+        (dt not usable: ``1 / rate_hz`` used instead); the rest are its own."""
+
     def estimate(self, time_s: float) -> Estimate:
-        """A snapshot of the outputs above, stamped ``time_s`` (bridge clock)."""
+        """A snapshot of the outputs above, stamped ``time_s`` (bridge clock), with ``flags``."""
+
+    def get_state(self) -> Any:
+        """A deep copy of the whole filter state (the estimator's own state dataclass, counters
+        included), independent of the live object: later updates do not change it, and it can be
+        restored many times."""
+
+    def set_state(self, state: Any) -> None:
+        """Restore a ``get_state`` snapshot of an estimator of the same class and settings; from
+        then on the outputs are exactly those the original produced after the snapshot. The
+        snapshot is copied in, so it stays usable. TypeError for another estimator's state."""
 
 
 ESTIMATORS: dict[str, str] = {

@@ -24,19 +24,24 @@ reuse the last heading; before any heading, yaw integrates the gyro alone.
 Bad input is never a crash: a sample with a non-finite gyro or accelerometer value is rejected
 (state unchanged), a non-finite or degenerate magnetometer reading is not used, and a dt that is
 not a positive finite number is replaced by ``1 / rate_hz``; each case is counted in ``counters``.
+
+State: a dozen scalars and the two per-axis filters, which own theirs (``AxisKalman``).
+``get_state`` gathers them into one ``Report2015State`` snapshot and ``set_state`` puts them
+back; the per-sample code keeps plain attributes, as the report's method is written.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
 
-from bridge.fusion.scalar_kalman import AxisKalman
+from bridge.fusion.base import assemble_estimate, floats3, nominal_dt_s, with_overrides
+from bridge.fusion.scalar_kalman import AxisKalman, AxisKalmanState
 from bridge.fusion.tilt import magnetic_heading
 from bridge.quaternion import from_euler, wrap_angle
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, EstimatorFlags
@@ -154,12 +159,37 @@ class Report2015Settings:
 DEFAULT_REPORT2015_SETTINGS = Report2015Settings()
 
 
-def _floats3(v: Vector, label: str) -> list[float] | tuple[float, ...]:
-    if isinstance(v, np.ndarray):
-        v = v.tolist()
-    if len(v) != 3:
-        raise ValueError(f"{label} must have 3 components (x, y, z), got {len(v)}: {v!r}")
-    return v
+@dataclass(slots=True)
+class Report2015State:
+    """A snapshot of everything the report's fusion outputs depend on (``get_state``)."""
+
+    roll_filter: AxisKalmanState
+    """The roll Kalman filter (angle, Euler roll rate, its bias)."""
+    pitch_filter: AxisKalmanState
+    """The pitch Kalman filter."""
+    counters: dict[str, int]
+    """Bad input since construction (``reset`` keeps them)."""
+    initialised: bool
+    """A sample has set the attitude since start or reset."""
+    roll_rad: float
+    """Kalman roll, wrapped to (-pi, pi]."""
+    pitch_rad: float
+    """Kalman pitch (may pass +/-90 deg; the outputs map it back)."""
+    yaw_rad: float
+    """Complementary-filter yaw: w.r.t. true north once a heading arrived, else gyro-only from
+    the start."""
+    yaw_from_mag: bool
+    """A magnetometer heading has anchored yaw."""
+    initial_heading_rad: float
+    """Heading at start (or at the first heading after a gyro-only start), for "initial"."""
+    heading_rad: float
+    """Latest tilt-compensated heading w.r.t. true north (NaN: none yet)."""
+    rates_rads: tuple[float, float, float]
+    """Body rates of the last sample with the Kalman biases removed."""
+    velocity_mps: list[float]
+    """NED velocity."""
+    position_m: list[float]
+    """NED position since start or reset."""
 
 
 class Report2015Estimator:
@@ -187,20 +217,10 @@ class Report2015Estimator:
 
         ``overrides`` replace fields of ``settings`` by name (ValueError for unknown names).
         """
-        if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
-            raise ValueError(f"rate_hz must be a positive finite number, got {rate_hz!r}")
-        if overrides:
-            known = {f.name for f in dataclasses.fields(Report2015Settings)}
-            unknown = sorted(set(overrides) - known)
-            if unknown:
-                raise ValueError(
-                    f"unknown report2015 setting(s) {', '.join(unknown)}; "
-                    f"expected some of: {', '.join(sorted(known))}"
-                )
-            settings = dataclasses.replace(settings, **overrides)  # type: ignore[arg-type]
+        self._nominal_dt = nominal_dt_s(rate_hz)
+        settings = with_overrides(settings, overrides, self.name)
         self.settings = settings
         self.rate_hz = float(rate_hz)
-        self._nominal_dt = 1.0 / self.rate_hz
         self._tau = settings.tau_s
         self._mu = settings.mu
         self._ts = settings.truncation
@@ -241,8 +261,8 @@ class Report2015Estimator:
     def update(self, gyro: Vector, accel: Vector, mag: Vector | None, dt: float) -> None:
         """Advance by one sample: gyro rad/s, accel m/s^2 specific force, mag any unit or None
         (all body FRD), dt in s since the previous sample."""
-        gx, gy, gz = _floats3(gyro, "gyro")
-        ax, ay, az = _floats3(accel, "accel")
+        gx, gy, gz = floats3(gyro, "gyro")
+        ax, ay, az = floats3(accel, "accel")
         if not math.isfinite(gx + gy + gz + ax + ay + az):
             self._counters["rejected_samples"] += 1
             return
@@ -251,7 +271,7 @@ class Report2015Estimator:
             dt = self._nominal_dt
 
         if mag is not None:
-            heading = magnetic_heading(_floats3(mag, "mag"), (ax, ay, az))
+            heading = magnetic_heading(floats3(mag, "mag"), (ax, ay, az))
             if heading == heading:  # not NaN
                 self._heading = wrap_angle(heading + self._declination)
             else:
@@ -385,11 +405,12 @@ class Report2015Estimator:
         return np.array([self._roll_kf.bias, self._pitch_kf.bias])
 
     @property
-    def counters(self) -> dict[str, int]:
+    def counters(self) -> Mapping[str, int]:
         """Bad input seen since construction: ``rejected_samples`` (non-finite gyro/accel,
         sample ignored), ``rejected_mag`` (magnetometer reading non-finite, zero or parallel to
-        gravity, not used), ``bad_dt`` (dt not > 0 and finite, 1/rate_hz used instead)."""
-        return dict(self._counters)
+        gravity, not used), ``bad_dt`` (dt not > 0 and finite, 1/rate_hz used instead); a
+        read-only copy."""
+        return MappingProxyType(dict(self._counters))
 
     @property
     def flags(self) -> EstimatorFlags:
@@ -407,14 +428,44 @@ class Report2015Estimator:
     def estimate(self, time_s: float) -> Estimate:
         """Snapshot stamped ``time_s``, with ``flags``."""
         cov = np.diag([self._roll_kf.angle_variance, self._pitch_kf.angle_variance, math.nan])
-        return Estimate(
-            time_s=time_s,
-            quaternion=self.quaternion,
-            euler_rad=self.euler,
-            rates_rads=self.rates,
-            velocity_mps=self.velocity,
-            position_m=self.position,
-            mag_heading_rad=self._heading,
-            attitude_covariance=cov,
-            flags=self.flags,
+        return assemble_estimate(self, time_s, attitude_covariance=cov)
+
+    # ----------------------------------------------------------------------------- state
+
+    def get_state(self) -> Report2015State:
+        """Everything the outputs depend on, copied: independent of the live estimator."""
+        return Report2015State(
+            roll_filter=self._roll_kf.get_state(),
+            pitch_filter=self._pitch_kf.get_state(),
+            counters=dict(self._counters),
+            initialised=self._initialised,
+            roll_rad=self._roll,
+            pitch_rad=self._pitch,
+            yaw_rad=self._yaw,
+            yaw_from_mag=self._yaw_from_mag,
+            initial_heading_rad=self._initial_heading,
+            heading_rad=self._heading,
+            rates_rads=self._rates,
+            velocity_mps=list(self._vel),
+            position_m=list(self._pos),
         )
+
+    def set_state(self, state: Report2015State) -> None:
+        """Continue from a ``get_state`` snapshot (copied in, so it can be restored again)."""
+        if not isinstance(state, Report2015State):
+            raise TypeError(
+                f"report2015 state must be a Report2015State, got {type(state).__name__}"
+            )
+        self._roll_kf.set_state(state.roll_filter)
+        self._pitch_kf.set_state(state.pitch_filter)
+        self._counters = dict(state.counters)
+        self._initialised = state.initialised
+        self._roll = state.roll_rad
+        self._pitch = state.pitch_rad
+        self._yaw = state.yaw_rad
+        self._yaw_from_mag = state.yaw_from_mag
+        self._initial_heading = state.initial_heading_rad
+        self._heading = state.heading_rad
+        self._rates = state.rates_rads
+        self._vel = list(state.velocity_mps)
+        self._pos = list(state.position_m)

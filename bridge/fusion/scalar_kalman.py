@@ -20,14 +20,36 @@ written out by hand because numpy on 3x3 matrices costs ~10x more per step here.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from bridge.quaternion import wrap_angle
 
 
+@dataclass(frozen=True, slots=True)
+class AxisKalmanState:
+    """A snapshot of one ``AxisKalman``'s state: the estimate and the six distinct entries of
+    its symmetric covariance (indices 0 angle rad, 1 rate rad/s, 2 bias rad/s; units the
+    products, e.g. ``p01`` rad^2/s)."""
+
+    angle_rad: float
+    rate_rads: float
+    bias_rads: float
+    p00: float
+    p01: float
+    p02: float
+    p11: float
+    p12: float
+    p22: float
+
+
 class AxisKalman:
-    """(angle, rate, bias) Kalman filter for one axis. Call ``initialise`` once, then ``step``."""
+    """(angle, rate, bias) Kalman filter for one axis. Call ``initialise`` once, then ``step``.
+
+    The noise parameters are fixed at construction; ``get_state``/``set_state`` snapshot and
+    restore the rest.
+    """
 
     __slots__ = (
         "_p00",
@@ -93,6 +115,28 @@ class AxisKalman:
         self._p11 = self.r_rate
         self._p22 = self.p0_bias
         self._p01 = self._p02 = self._p12 = 0.0
+
+    def get_state(self) -> AxisKalmanState:
+        """The estimate and covariance now (immutable)."""
+        return AxisKalmanState(
+            self.angle,
+            self.rate,
+            self.bias,
+            self._p00,
+            self._p01,
+            self._p02,
+            self._p11,
+            self._p12,
+            self._p22,
+        )
+
+    def set_state(self, state: AxisKalmanState) -> None:
+        """Continue from a ``get_state`` snapshot."""
+        self.angle = state.angle_rad
+        self.rate = state.rate_rads
+        self.bias = state.bias_rads
+        self._p00, self._p01, self._p02 = state.p00, state.p01, state.p02
+        self._p11, self._p12, self._p22 = state.p11, state.p12, state.p22
 
     def step(self, z_angle: float, z_rate: float, dt: float) -> float:
         """Predict over ``dt`` s, then update with the measurements; returns the new angle."""

@@ -66,7 +66,7 @@ def still_samples(seconds: float, q_true, bias=(0.0, 0.0, 0.0), noise=0.0, seed=
 def test_is_an_estimator_and_rejects_unknown_settings():
     est = create_estimator("ekf", rate_hz=RATE)
     assert isinstance(est, Estimator)
-    with pytest.raises(ValueError, match="unknown ekf settings"):
+    with pytest.raises(ValueError, match=r"unknown ekf setting.*not_a_setting"):
         EkfEstimator(rate_hz=RATE, not_a_setting=1)
 
 
@@ -202,26 +202,6 @@ def test_position_follows_a_push_between_rests():
     assert abs(est.position[0] - stopped) < 0.02
 
 
-def test_lowpass_is_a_second_order_butterworth():
-    t = 0.04
-    fc = math.sqrt(2.0) / (2.0 * math.pi * 1.0)
-    est = EkfEstimator(rate_hz=RATE, accel_tau_s=1.0)
-    assert est._lowpass(1.0, 1.0, 1.0, t) == pytest.approx((1.0, 1.0, 1.0))  # steady start
-    for _ in range(200):
-        y = est._lowpass(1.0, 1.0, 1.0, t)
-    assert y == pytest.approx((1.0, 1.0, 1.0))  # unity DC gain
-    # Closed form of a Butterworth filter: -3 dB at the cutoff, -12 dB per octave beyond.
-    for f, gain in ((fc, 1 / math.sqrt(2)), (4 * fc, 1 / math.sqrt(1 + 4**4))):
-        est = EkfEstimator(rate_hz=RATE, accel_tau_s=1.0)
-        est._lowpass(0.0, 0.0, 0.0, t)
-        peak = 0.0
-        for k in range(4000):
-            y = est._lowpass(math.sin(2 * math.pi * f * k * t), 0.0, 0.0, t)
-            if k > 2000:
-                peak = max(peak, y[0])
-        assert peak == pytest.approx(gain, rel=0.05)
-
-
 def test_bad_input_is_counted_not_fatal():
     est = EkfEstimator(rate_hz=RATE)
     est.update((0.0, 0.0, 0.0), (0.0, 0.0, -G), None, DT)
@@ -285,44 +265,6 @@ def test_learns_gyro_scale_factors_through_the_lagged_gravity():
     assert results["no scale states"][1] == pytest.approx(0.02)  # stays at 1: the full error
     assert results["default"][0] < 0.5
     assert results["default"][0] < 0.5 * results["no scale states"][0]
-
-
-def test_lag_model_is_the_lowpass_memory_of_the_drift_integrals():
-    """Reference check: X = S - lowpass(S) for the cumulative drift integrals S, against the
-    Butterworth difference equation written out (direct form I, steady start)."""
-    rng = np.random.default_rng(3)
-    est = EkfEstimator(rate_hz=RATE, accel_tau_s=0.7)
-    t = 0.04
-    est._lowpass(0.0, 0.0, -G, t)  # sets the coefficients for intervals of t
-    b0, b1, b2, a1, a2 = est._lp_coef
-    total = np.zeros((3, 8))
-    xs, got = [], []
-    for _ in range(300):
-        est._acc_c = (rng.standard_normal(9) * t).tolist()
-        est._acc_d = (rng.standard_normal(9) * t).tolist()
-        est._b = (rng.standard_normal(3) * 0.01).tolist()
-        est._k = (rng.standard_normal(3) * 0.01).tolist()
-        c, d = np.reshape(est._acc_c, (3, 3)), np.reshape(est._acc_d, (3, 3))
-        b, k = np.array(est._b), np.array(est._k)
-        total = total + np.column_stack([c, d, c @ b, d @ k])
-        xs.append(total)
-        got.append(est._lag_step(c, d, b, k))
-    x = np.array(xs)
-    y = np.empty_like(x)
-    for n in range(len(x)):
-        xm1, xm2 = x[max(n - 1, 0)], x[max(n - 2, 0)]
-        ym1 = y[n - 1] if n >= 1 else x[0]
-        ym2 = y[n - 2] if n >= 2 else x[0]
-        y[n] = b0 * x[n] + b1 * xm1 + b2 * xm2 - a1 * ym1 - a2 * ym2
-    np.testing.assert_allclose(np.array(got), x - y, atol=1e-9)
-    # Its rows live in the estimate's earth frame: an attitude correction turns them along, as
-    # it turns the filtered gravity.
-    before = est._lag_s1.copy(), est._lag_s2.copy()
-    turn = np.array([0.01, -0.02, 0.03])
-    est._apply(np.concatenate([turn, np.zeros(6)]))
-    rot = Q.to_matrix(Q.exp(tuple(turn)))
-    np.testing.assert_allclose(est._lag_s1, rot @ before[0], atol=1e-12)
-    np.testing.assert_allclose(est._lag_s2, rot @ before[1], atol=1e-12)
 
 
 def test_slow_start_of_motion_is_not_learned_as_bias():

@@ -1,12 +1,17 @@
-"""The ``ekf``'s rest detector and magnetic field reference on their own."""
+"""The ``ekf``'s parts on their own: rest detector, magnetic field reference, gravity low-pass."""
 
 from __future__ import annotations
 
+import copy
 import math
 
+import numpy as np
 import pytest
 
+from bridge import quaternion as Q
+from bridge.fusion.ekf_gravity import GravityUpdate
 from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
+from bridge.fusion.ekf_state import EkfCoefficients, EkfState
 from bridge.fusion.field_reference import FieldReference
 from bridge.fusion.rest import RestDetector
 
@@ -82,3 +87,69 @@ def test_a_new_steady_field_becomes_the_reference_only_while_turning(turning: bo
         assert all(results[first:]) and not ref.disturbed
     else:
         assert not any(results) and ref.disturbed
+
+
+def gravity_part(**overrides: float) -> tuple[GravityUpdate, EkfState]:
+    """The ekf's gravity step with these settings, and a fresh state for it to work on."""
+    settings = EkfSettings(**overrides)
+    coefficients = EkfCoefficients.from_settings(settings, 200.0)
+    gravity = GravityUpdate(settings, coefficients, FieldReference(settings))
+    return gravity, EkfState.initial(settings, {})
+
+
+def test_gravity_lowpass_is_a_second_order_butterworth() -> None:
+    t = 0.04
+    fc = math.sqrt(2.0) / (2.0 * math.pi * 1.0)
+    grav, st = gravity_part(accel_tau_s=1.0)
+    assert grav.lowpass(st, 1.0, 1.0, 1.0, t) == pytest.approx((1.0, 1.0, 1.0))  # steady start
+    for _ in range(200):
+        y = grav.lowpass(st, 1.0, 1.0, 1.0, t)
+    assert y == pytest.approx((1.0, 1.0, 1.0))  # unity DC gain
+    # Closed form of a Butterworth filter: -3 dB at the cutoff, -12 dB per octave beyond.
+    for f, gain in ((fc, 1 / math.sqrt(2)), (4 * fc, 1 / math.sqrt(1 + 4**4))):
+        grav, st = gravity_part(accel_tau_s=1.0)
+        grav.lowpass(st, 0.0, 0.0, 0.0, t)
+        peak = 0.0
+        for k in range(4000):
+            y = grav.lowpass(st, math.sin(2 * math.pi * f * k * t), 0.0, 0.0, t)
+            if k > 2000:
+                peak = max(peak, y[0])
+        assert peak == pytest.approx(gain, rel=0.05)
+
+
+def test_lag_model_is_the_lowpass_memory_of_the_drift_integrals() -> None:
+    """Reference check: X = S - lowpass(S) for the cumulative drift integrals S, against the
+    Butterworth difference equation written out (direct form I, steady start)."""
+    rng = np.random.default_rng(3)
+    grav, st = gravity_part(accel_tau_s=0.7)
+    t = 0.04
+    grav.lowpass(st, 0.0, 0.0, -G, t)  # sets the coefficients for intervals of t
+    b0, b1, b2, a1, a2 = grav.coefficients
+    total = np.zeros((3, 8))
+    xs, got = [], []
+    for _ in range(300):
+        c = rng.standard_normal((3, 3)) * t
+        d = rng.standard_normal((3, 3)) * t
+        bias = rng.standard_normal(3) * 0.01
+        scale = rng.standard_normal(3) * 0.01
+        total = total + np.column_stack([c, d, c @ bias, d @ scale])
+        xs.append(total)
+        got.append(grav.lag_step(st, c, d, bias, scale))
+    x = np.array(xs)
+    y = np.empty_like(x)
+    for n in range(len(x)):
+        xm1, xm2 = x[max(n - 1, 0)], x[max(n - 2, 0)]
+        ym1 = y[n - 1] if n >= 1 else x[0]
+        ym2 = y[n - 2] if n >= 2 else x[0]
+        y[n] = b0 * x[n] + b1 * xm1 + b2 * xm2 - a1 * ym1 - a2 * ym2
+    np.testing.assert_allclose(np.array(got), x - y, atol=1e-9)
+    # Its rows live in the estimate's earth frame: an attitude correction turns them along, as
+    # it turns the filtered gravity.
+    before = copy.deepcopy(st)
+    dq = Q.exp((0.01, -0.02, 0.03))
+    grav.rotate_memory(st, dq)
+    rot = Q.to_matrix(dq)
+    np.testing.assert_allclose(st.drift_lowpass_z1, rot @ before.drift_lowpass_z1, atol=1e-12)
+    np.testing.assert_allclose(st.drift_lowpass_z2, rot @ before.drift_lowpass_z2, atol=1e-12)
+    np.testing.assert_allclose(st.gravity_lowpass_mps2, rot @ before.gravity_lowpass_mps2)
+    np.testing.assert_allclose(st.gravity_lowpass_z1_mps2, rot @ before.gravity_lowpass_z1_mps2)
