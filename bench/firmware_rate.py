@@ -19,11 +19,21 @@ measurement) and SAMPLEs are collected for ``--seconds`` of firmware time. Colum
 - lost: sequence gaps (PROTOCOL.md 1.5); corrupt: frames that failed to decode.
 - speed: firmware seconds per wall-clock second (1.00 when paced to real time).
 - waits: times the harness had to wait for the Python sensor model (simulated time stood still).
+- late p50 / max: paced, how long after its data-ready instant (on the device's clock, as the
+  ground truth is stamped) a SAMPLE reached the bridge's decoder, in ms: the UART time and the
+  pty, plus however far the simulation had fallen behind real time.
+- behind max: paced, the furthest simulated time fell behind real time (ms); re-anchors: times it
+  fell more than 250 ms behind and stopped catching up. Unpaced (``--fast``, lock-step) these
+  three are "-" and host waits counts the times simulated time stood still for the reader.
+
+The tests assert none of these real-time figures (they hold only on an idle machine); they
+check counts, sequence numbers and simulated time, which hold at any speed.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import subprocess
 import sys
 import time
@@ -52,6 +62,12 @@ class RateResult:
     corrupt: int
     wall_s: float
     waits: int
+    late_ms: tuple[float, float] | None
+    """(median, max) delivery delay after the data-ready instant; None unpaced."""
+    behind_ms: float | None
+    """Paced: the furthest simulated time fell behind real time; None unpaced."""
+    re_anchors: int
+    host_waits: int
 
     @property
     def measured_hz(self) -> float:
@@ -78,8 +94,25 @@ def _wait_info(source: SerialSource, decoder: FrameDecoder, rate_hz: int | None)
     raise SourceError(f"no INFO{f' at {rate_hz} Hz' if rate_hz else ''} within 10 s")
 
 
+def _late_ms(samples: list[RawSample], sim: FirmwareSim) -> tuple[float, float]:
+    """(median, max) of arrival minus data-ready instant over ``samples``, in ms."""
+    sim.harness.harness_stats()  # every USE line behind a received SAMPLE has been read now
+    instant = {
+        (*f.raw.accel, f.raw.temperature or 0, *f.raw.gyro): f.t_wall_s for f in sim.fed_samples()
+    }
+    late = [
+        1e3 * (s.arrival_s - instant[key])
+        for s in samples
+        if (key := (*s.accel, s.temperature or 0, *s.gyro)) in instant
+    ]
+    return statistics.median(late), max(late)
+
+
 def measure(rate_hz: int, seconds: float, fast: bool, repo: str | None) -> RateResult:
-    sim = FirmwareSim(FirmwareSimSettings(scenario="tumble", realtime=not fast, repo_dir=repo))
+    history = int((seconds + 10.0) * 1000)  # every sample fed, for the delivery delays
+    sim = FirmwareSim(
+        FirmwareSimSettings(scenario="tumble", realtime=not fast, repo_dir=repo, history=history)
+    )
     sim.start()
     source = SerialSource(SerialSettings(port=sim.port, baud=500000))
     try:
@@ -91,7 +124,7 @@ def measure(rate_hz: int, seconds: float, fast: bool, repo: str | None) -> RateR
         )
         _wait_info(source, decoder, rate_hz)
         lost0, corrupt0 = decoder.stats.samples_lost, decoder.stats.frames_corrupt
-        waits0 = sim.harness.harness_stats()["waits"]
+        stats0 = sim.harness.harness_stats()
         samples: list[RawSample] = []
         wall0 = time.monotonic()
         span_us = 0
@@ -99,10 +132,13 @@ def measure(rate_hz: int, seconds: float, fast: bool, repo: str | None) -> RateR
             frames: list[Frame] = decoder.feed(source.read(0.05), time.monotonic())
             samples += [f for f in frames if isinstance(f, RawSample)]
             if len(samples) > 1:
-                span_us = (samples[-1].time_us - samples[0].time_us) % 2**32
+                first_us, last_us = samples[0].time_us, samples[-1].time_us
+                if first_us is not None and last_us is not None:  # binary SAMPLEs carry one
+                    span_us = (last_us - first_us) % 2**32
             if not sim.running:
                 raise SourceError(sim.harness.failure or "the firmware simulation stopped")
         wall = time.monotonic() - wall0
+        stats = sim.harness.harness_stats()
         return RateResult(
             rate_hz=rate_hz,
             frames=len(samples),
@@ -110,7 +146,11 @@ def measure(rate_hz: int, seconds: float, fast: bool, repo: str | None) -> RateR
             lost=decoder.stats.samples_lost - lost0,
             corrupt=decoder.stats.frames_corrupt - corrupt0,
             wall_s=wall,
-            waits=sim.harness.harness_stats()["waits"] - waits0,
+            waits=stats["waits"] - stats0["waits"],
+            late_ms=None if fast else _late_ms(samples, sim),
+            behind_ms=None if fast else stats["behind_ns_max"] * 1e-6,
+            re_anchors=stats["lags"] - stats0["lags"],
+            host_waits=stats["host_waits"] - stats0["host_waits"],
         )
     finally:
         source.close()
@@ -132,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     except (SourceError, subprocess.CalledProcessError, OSError, ValueError) as exc:
         print(f"firmware_rate: {exc}", file=sys.stderr)
         return 1
+    fast_run = args.fast
     usable = FLASH_BYTES - NANO_BOOTLOADER_BYTES
     print(
         f"firmware {paths.firmware_elf}: flash {flash} B "
@@ -150,6 +191,11 @@ def main(argv: list[str] | None = None) -> int:
         "corrupt",
         "speed",
         "waits",
+        "late p50",
+        "late max",
+        "behind max",
+        "re-anchors",
+        "host waits",
     )
     rows = [
         (
@@ -163,6 +209,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{r.corrupt}",
             f"{r.speed:.2f}x",
             f"{r.waits}",
+            "-" if r.late_ms is None else f"{r.late_ms[0]:.1f} ms",
+            "-" if r.late_ms is None else f"{r.late_ms[1]:.1f} ms",
+            "-" if r.behind_ms is None else f"{r.behind_ms:.1f} ms",
+            "-" if fast_run else f"{r.re_anchors}",
+            f"{r.host_waits}" if fast_run else "-",
         )
         for r in results
     ]

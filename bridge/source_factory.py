@@ -24,7 +24,8 @@ from dataclasses import dataclass
 from bridge.protocol.binary import DEFAULT_BAUD_BINARY
 from bridge.protocol.text import DEFAULT_BAUD_TEXT
 from bridge.sim.arduino import FORMATS as SIM_FORMATS
-from bridge.sim.arduino import MAX_SET_RATE_HZ, SimArduinoSettings, SimulatedArduino
+from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
+from bridge.sim.device import MAX_SET_RATE_HZ
 from bridge.sim.firmware import FirmwareSim, FirmwareSimSettings
 from bridge.sim.motion import TruthState
 from bridge.sim.scenarios import SCENARIOS

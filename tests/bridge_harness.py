@@ -1,5 +1,9 @@
 """A bridge running in a thread, fed by the simulated Arduino on a real pty, and a real pymavlink
-listener on 127.0.0.1: the pieces the link and command tests share."""
+listener on 127.0.0.1: the pieces the link and command tests share.
+
+Tests wait for what must arrive (``Listener.collect_until``) rather than listening for a fixed
+time and counting: a loaded machine delivers the same messages, later.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import socket
 import threading
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +22,10 @@ from bridge.pipeline import Pipeline, PipelineSettings
 from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
 from bridge.sources.serial_port import SerialSettings, SerialSource
 
+TIMEOUT_S = 30.0
+"""Bound on any wait for the bridge, in wall-clock seconds: far longer than a loaded machine
+needs, so it only ends a test that hangs."""
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -26,15 +35,35 @@ def free_udp_port() -> int:
 
 @dataclass
 class Received:
-    """Messages by type, each as (arrival monotonic s, message)."""
+    """Messages by type, each as (arrival monotonic s, message), and all of them in arrival
+    order (``in_order``: UDP on the loopback keeps the order the bridge sent them in)."""
 
     by_type: dict[str, list] = field(default_factory=lambda: defaultdict(list))
+    in_order: list = field(default_factory=list)
+
+    def add(self, msg) -> None:
+        self.by_type[msg.get_type()].append((time.monotonic(), msg))
+        self.in_order.append(msg)
 
     def of(self, name: str) -> list:
         return [m for _, m in self.by_type.get(name, [])]
 
     def texts(self) -> list[str]:
         return [m.text for m in self.of("STATUSTEXT")]
+
+    def after(self, check: Callable[[object], bool]) -> Received:
+        """The messages after the first one ``check`` accepts (none if there is none)."""
+        later = Received()
+        found = False
+        for msg in self.in_order:
+            if found:
+                later.add(msg)
+            found = found or check(msg)
+        return later
+
+    def after_text(self, fragment: str) -> Received:
+        """The messages after the first STATUSTEXT containing ``fragment``."""
+        return self.after(lambda m: m.get_type() == "STATUSTEXT" and fragment in m.text)
 
 
 class Listener:
@@ -45,13 +74,35 @@ class Listener:
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=255)
 
     def collect(self, seconds: float) -> Received:
+        """Everything that arrives within ``seconds`` (wall clock)."""
         got = Received()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             msg = self.conn.recv_match(blocking=True, timeout=0.05)
             if msg is not None and msg.get_type() != "BAD_DATA":
-                got.by_type[msg.get_type()].append((time.monotonic(), msg))
+                got.add(msg)
         return got
+
+    def collect_until(
+        self, what: str, done: Callable[[Received], bool], timeout_s: float = TIMEOUT_S
+    ) -> Received:
+        """Everything that arrives until ``done`` holds for it; AssertionError naming ``what``
+        after ``timeout_s``."""
+        got = Received()
+        end = time.monotonic() + timeout_s
+        next_check = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= next_check:  # ``done`` may scan everything: not after every message
+                if done(got):
+                    return got
+                if now > end:
+                    counts = {name: len(items) for name, items in got.by_type.items()}
+                    raise AssertionError(f"never {what} in {timeout_s} s; got {counts}")
+                next_check = now + 0.02
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            if msg is not None and msg.get_type() != "BAD_DATA":
+                got.add(msg)
 
     def close(self) -> None:
         self.conn.close()

@@ -1,5 +1,10 @@
 """What a ground station sees when the IMU link misbehaves: a device unplugged mid-run and
-plugged back, and garbage on the wire."""
+plugged back, and garbage on the wire.
+
+The listener waits for what must arrive and checks it by the order the bridge sent it in (the
+STATUSTEXT that reports the loss, then what follows it), not by arrival times, so a loaded
+machine changes nothing but the test's duration.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,7 @@ import threading
 import time
 import tty
 
-from bridge_harness import Listener, RunningBridge, simulated_bridge
+from bridge_harness import TIMEOUT_S, Listener, Received, RunningBridge, simulated_bridge
 
 from bridge.clock import BridgeClock
 from bridge.mavlink.endpoint import EndpointSettings
@@ -22,33 +27,45 @@ MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
 
 
+def _flowing(got: Received, attitudes: int = 1) -> bool:
+    """Data coming (``attitudes`` ATTITUDE at least), and the latest SYS_STATUS and HEARTBEAT
+    say the sensors are healthy and the vehicle active."""
+    status, heartbeat = got.of("SYS_STATUS"), got.of("HEARTBEAT")
+    return (
+        len(got.of("ATTITUDE")) >= attitudes
+        and bool(status)
+        and status[-1].onboard_control_sensors_health & SENSORS == SENSORS
+        and bool(heartbeat)
+        and heartbeat[-1].system_status == MAV_STATE_ACTIVE
+    )
+
+
 def test_device_unplugged_and_back(tmp_path):
     sim, listener, bridge = simulated_bridge(tmp_path)
     try:
-        before = listener.collect(2.0)
-        assert before.of("ATTITUDE"), "no data before the unplug"
-        assert before.of("SYS_STATUS")[-1].onboard_control_sensors_health & SENSORS == SENSORS
-        assert before.of("HEARTBEAT")[-1].system_status == MAV_STATE_ACTIVE
+        listener.collect_until("data with healthy sensors", _flowing)
 
         sim.unplug()
-        unplugged_at = time.monotonic()
-        during = listener.collect(3.0)
+        during = listener.collect_until(
+            "the loss reported, then two HEARTBEAT and a SYS_STATUS",
+            lambda got: (
+                len((lost := got.after_text("IMU link lost")).of("HEARTBEAT")) >= 2
+                and bool(lost.of("SYS_STATUS"))
+            ),
+        )
         # Heartbeat and status keep coming, with the sensors unhealthy.
-        assert len(during.of("HEARTBEAT")) >= 2
-        assert during.of("HEARTBEAT")[-1].system_status == MAV_STATE_CRITICAL
-        status = during.of("SYS_STATUS")[-1]
+        lost = during.after_text("IMU link lost")
+        assert lost.of("HEARTBEAT")[-1].system_status == MAV_STATE_CRITICAL
+        status = lost.of("SYS_STATUS")[-1]
         assert status.onboard_control_sensors_health & SENSORS == 0
         assert status.onboard_control_sensors_present & SENSORS == SENSORS
-        assert any("IMU link lost" in t for t in during.texts()), during.texts()
-        late = [t for t, _ in during.by_type.get("ATTITUDE", []) if t > unplugged_at + 0.5]
-        assert not late, "ATTITUDE kept coming from a device that is gone"
+        assert not lost.of("ATTITUDE"), "ATTITUDE kept coming from a device that is gone"
 
         sim.replug()
-        after = listener.collect(5.0)
-        assert any("IMU link restored" in t for t in after.texts()), after.texts()
-        assert len(after.of("ATTITUDE")) > 50, "data did not resume"
-        assert after.of("SYS_STATUS")[-1].onboard_control_sensors_health & SENSORS == SENSORS
-        assert after.of("HEARTBEAT")[-1].system_status == MAV_STATE_ACTIVE
+        listener.collect_until(
+            "the link restored, 50 ATTITUDE and healthy sensors after it",
+            lambda got: _flowing(got.after_text("IMU link restored"), attitudes=50),
+        )
         assert bridge.pipeline.stats.disconnects == 1
     finally:
         bridge.stop()
@@ -92,17 +109,29 @@ def test_garbage_on_the_wire_is_counted_not_fatal():
     bridge = RunningBridge(Pipeline(source, settings, clock=BridgeClock()))
     stop = threading.Event()
     n_samples, corrupt_every = 810, 40  # ends on a good sample, which reveals the last gap
+    corrupt = n_samples // corrupt_every
     device = threading.Thread(target=_device, args=(master, corrupt_every, n_samples, stop))
     try:
         bridge.start()
-        time.sleep(0.3)  # let the bridge open the port before the device talks
+        # The device talks once the bridge has the port open (opening flushes its input).
+        deadline = time.monotonic() + TIMEOUT_S
+        while not source.connected:
+            assert time.monotonic() < deadline, "the bridge never opened the port"
+            time.sleep(0.01)
         device.start()
-        got = listener.collect(n_samples * 0.005 + 2.5)  # + two SYS_STATUS periods
+        got = listener.collect_until(
+            "a SYS_STATUS counting every corrupt frame after the device finished",
+            lambda got: (
+                not device.is_alive()
+                and bool(status := got.of("SYS_STATUS"))
+                and status[-1].errors_comm >= corrupt
+            ),
+        )
         status = got.of("SYS_STATUS")
-        assert status[-1].errors_comm == n_samples // corrupt_every
+        assert status[-1].errors_comm == corrupt
         assert max(s.drop_rate_comm for s in status) > 0  # the corrupt frames were lost samples
         assert len(got.of("ATTITUDE")) > 100  # and the good ones kept flowing
-        assert bridge.pipeline.decoder.stats.samples_lost == n_samples // corrupt_every
+        assert bridge.pipeline.decoder.stats.samples_lost == corrupt
     finally:
         stop.set()
         if device.is_alive():

@@ -1,11 +1,15 @@
 """The 2015 report's server commands, as a user gives them to a running bridge:
-``reset`` (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1=1) and ``heading [deg]``."""
+``reset`` (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1=1) and ``heading [deg]``.
+
+The listener waits for what must arrive (counted in messages, ordered as the bridge sent them),
+never for a fixed time, so a loaded machine only makes the tests take longer.
+"""
 
 from __future__ import annotations
 
 import math
 
-from bridge_harness import free_udp_port, simulated_bridge
+from bridge_harness import TIMEOUT_S, free_udp_port, simulated_bridge
 
 from bridge.cli import main
 
@@ -17,21 +21,32 @@ def test_reset_restarts_the_estimator_and_zeroes_position(tmp_path):
     # The uncalibrated simulated device's accelerometer errors make the report's double
     # integration run away within seconds (as the report found): position is far from zero.
     sim, listener, bridge = simulated_bridge(tmp_path, scenario="smr-straight")
+
+    def distance(p) -> float:
+        return math.hypot(p.x, p.y, p.z)
+
     try:
-        got = listener.collect(4.0)
+        got = listener.collect_until(
+            "0.3 m from the start",
+            lambda got: bool(pos := got.of("LOCAL_POSITION_NED")) and distance(pos[-1]) > 0.3,
+        )
         moved = got.of("LOCAL_POSITION_NED")[-1]
-        assert math.hypot(moved.x, moved.y, moved.z) > 0.3, (moved.x, moved.y, moved.z)
         listener.conn.mav.command_long_send(
             1, 1, MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, 1, 0, 0, 0, 0, 0, 0
         )
-        after = listener.collect(0.6)
+        after = listener.collect_until(
+            "the reset acknowledged and announced, then a position",
+            lambda got: (
+                bool(got.of("COMMAND_ACK"))
+                and bool(got.after_text("Estimator reset").of("LOCAL_POSITION_NED"))
+            ),
+        )
         acks = [
             a for a in after.of("COMMAND_ACK") if a.command == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
         ]
         assert acks and acks[0].result == MAV_RESULT_ACCEPTED
-        assert any("Estimator reset" in t for t in after.texts())
-        first = after.of("LOCAL_POSITION_NED")[-1]
-        assert math.hypot(first.x, first.y, first.z) < 0.1 * math.hypot(moved.x, moved.y, moved.z)
+        first = after.after_text("Estimator reset").of("LOCAL_POSITION_NED")[0]
+        assert distance(first) < 0.1 * distance(moved)
         assert bridge.pipeline.stats.resets == 1
     finally:
         bridge.stop()
@@ -44,11 +59,13 @@ def test_heading_command_asks_a_running_bridge(tmp_path, capsys):
     sim, listener, bridge = simulated_bridge(
         tmp_path, scenario="still", extra_outputs=(f"udpin:127.0.0.1:{port}",)
     )
+    ask = ["--timeout", str(TIMEOUT_S), "--connect", f"udpout:127.0.0.1:{port}"]
     try:
-        listener.collect(1.5)
-        assert main(["heading", "--connect", f"udpout:127.0.0.1:{port}"]) == 0
+        # 1.5 s of samples (ATTITUDE at 50 Hz): the estimator has its heading.
+        listener.collect_until("75 ATTITUDE", lambda got: len(got.of("ATTITUDE")) >= 75)
+        assert main(["heading", *ask]) == 0
         rad = float(capsys.readouterr().out)
-        assert main(["heading", "--deg", "--connect", f"udpout:127.0.0.1:{port}"]) == 0
+        assert main(["heading", "--deg", *ask]) == 0
         deg = float(capsys.readouterr().out)
         expected = bridge.pipeline.last_estimate.mag_heading_rad
         assert math.isclose(rad, expected, abs_tol=math.radians(2))
@@ -69,7 +86,10 @@ def test_text_format_device_is_detected_and_fused(tmp_path):
     """The report's own firmware speaks text lines; the bridge detects them and fuses them."""
     sim, listener, bridge = simulated_bridge(tmp_path, scenario="still", fmt="text")
     try:
-        got = listener.collect(3.0)
+        got = listener.collect_until(
+            "81 ATTITUDE and a RAW_IMU",
+            lambda got: len(got.of("ATTITUDE")) > 80 and bool(got.of("RAW_IMU")),
+        )
         assert bridge.pipeline.decoder.stats.format == "text"
         assert bridge.pipeline.decoder.stats.frames_corrupt == 0
         attitude = got.of("ATTITUDE")

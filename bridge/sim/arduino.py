@@ -20,27 +20,31 @@ Like the real board:
   ``link_path``; ``replug()`` opens a fresh pty and points ``link_path`` at it again, so a
   reconnecting ``SerialSource`` finds the device at the same path.
 
-Timing: samples are due at ``t0 + k / rate_hz`` on ``clock``; the thread sleeps until each due
-time, so errors do not accumulate. If it falls behind by more than ``_MAX_LAG_S`` (a stalled
-machine), it re-anchors at the current time instead of bursting the backlog, and counts a stall.
-``truth_sink(t_wall, truth)`` is called from the simulator thread for every generated sample with
-``t_wall`` the clock time of that sample's data-ready instant, so the bridge can line ground truth
-up with the samples on its own clock. With ``realtime=False`` the samples are produced as fast as
-the host consumes them, and ``t_wall`` runs on the same ``t0 + k / rate_hz`` timeline starting at
-boot (it then runs ahead of the clock).
+Timing: the board's clock (the ``time_us`` it sends) starts at 0 at each boot. With
+``realtime=True`` (the default: a demo a person or a ground station watches) a sample with device
+time ``t`` is due at ``boot + t`` on ``clock``; the thread sleeps until each due time, so errors
+do not accumulate. A thread that falls behind (a loaded machine) catches up by sending what is
+due at once, so no sample is skipped and the device clock stays on real time; only past
+``_MAX_LAG_S`` behind (a stalled or suspended machine) does it give up, resume pacing from the
+current time and count a stall. ``truth_sink(t_wall, truth)`` is called from the simulator thread
+for every generated sample with ``t_wall = boot + t``: the sample's data-ready instant on the
+device's own clock, mapped to ``clock`` at boot. It never jumps (not at a stall either), so the
+truth stays on the timeline the bridge maps the device's timestamps onto; paced, it is never
+later than the moment the sample can reach a host. With ``realtime=False`` the board runs in
+lock-step with the host: samples are produced as fast as the host consumes them (never dropped),
+and ``t_wall`` runs on the same ``boot + t`` timeline (it then runs ahead of the clock).
 """
 
 from __future__ import annotations
 
 import contextlib
-import errno
+import dataclasses
 import logging
 import os
 import queue
 import select
 import threading
 import time
-import tty
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -48,8 +52,14 @@ from bridge.protocol import binary as wire
 from bridge.protocol import text as text_wire
 from bridge.protocol.decoder import FrameDecoder
 from bridge.records import DeviceText, HostCommand, HostCommandType
-from bridge.sim.device import SimulatedImu
+from bridge.sim.device import (
+    MAX_SET_RATE_HZ,
+    MIN_SET_RATE_HZ,
+    SimulatedImu,
+    produced_rate_hz,
+)
 from bridge.sim.motion import TruthState
+from bridge.sim.pty_device import PtyDevice, point_link
 from bridge.sim.scenarios import Scenario, create_scenario
 from bridge.sim.sensor import Mpu9250Model
 from bridge.sources.base import SourceError
@@ -57,8 +67,10 @@ from bridge.sources.base import SourceError
 log = logging.getLogger(__name__)
 
 FORMATS = ("binary", "text")
-_MAX_LAG_S = 0.2
-"""Lag behind the due time past which the simulator skips ahead instead of catching up."""
+_MAX_LAG_S = 1.0
+"""Lag behind the due time (s) past which the simulator stops catching up and resumes from now
+(a stall): long enough that a loaded machine never gets there, short enough that a suspended one
+does not come back to a burst of minutes of samples."""
 _DETACHED_POLL_S = 0.005
 """How often the simulator checks whether a host opened the port while nobody has it open."""
 _MAX_QUEUED_BYTES = 4096
@@ -68,16 +80,6 @@ _FAST_BATCH_BYTES = 1024
 _READ_CHUNK_BYTES = 4096
 _REQUEST_TIMEOUT_S = 2.0
 _MAV_SEVERITY_WARNING = 4
-MIN_SET_RATE_HZ = 10
-MAX_SET_RATE_HZ = 1000
-"""SET_RATE range the firmware accepts (PROTOCOL.md, SET_RATE)."""
-
-
-def produced_rate_hz(requested_hz: int) -> float:
-    """The rate the MPU-9250 produces for a SET_RATE request: 1 kHz / (1 + SMPLRT_DIV) with
-    SMPLRT_DIV = round(1000 / rate) - 1 (rounding half up, as the firmware's C ``round``)."""
-    divider = int(1000.0 / requested_hz + 0.5) - 1
-    return 1000.0 / (1 + divider)
 
 
 @dataclass(frozen=True)
@@ -106,9 +108,10 @@ class SimArduinoSettings:
 DEFAULT_SIM_ARDUINO = SimArduinoSettings()
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class SimArduinoStats:
-    """Counters since ``start()``; bytes are wire bytes incl. COBS framing or newlines."""
+    """Counters since ``start()``; bytes are wire bytes incl. COBS framing or newlines.
+    ``stats()`` hands out a copy; the simulator thread updates its own."""
 
     boots: int = 0
     samples_generated: int = 0
@@ -120,57 +123,8 @@ class SimArduinoStats:
     commands_received: int = 0
     commands_rejected: int = 0
     stalls: int = 0
-    """Times the thread fell behind by more than 0.2 s and skipped ahead."""
+    """Times the thread fell more than 1 s behind and resumed from the current time."""
     host_attached: bool = False
-
-
-class _Counters:
-    def __init__(self) -> None:
-        self.boots = 0
-        self.samples_generated = 0
-        self.samples_sent = 0
-        self.samples_dropped = 0
-        self.bytes_sent = 0
-        self.infos_sent = 0
-        self.commands_received = 0
-        self.commands_rejected = 0
-        self.stalls = 0
-
-
-class _Pty:
-    """One pty pair: the master fd the firmware side writes to and the slave's path."""
-
-    def __init__(self) -> None:
-        try:
-            master, slave = os.openpty()
-        except OSError as exc:
-            raise SourceError(f"cannot create a pseudo-terminal for the simulator: {exc}") from exc
-        try:
-            self.slave_name = os.ttyname(slave)
-            # Raw and without echo, so host commands are not reflected back and no byte is
-            # translated; the settings stay with the pty while the master is open.
-            tty.setraw(slave)
-            os.set_blocking(master, False)
-        except OSError as exc:
-            os.close(master)
-            raise SourceError(f"cannot set up the simulator's pseudo-terminal: {exc}") from exc
-        finally:
-            # Not holding the slave lets the master see when a host opens or closes it (hang-up).
-            os.close(slave)
-        self.master: int | None = master
-
-    def host_attached(self) -> bool:
-        """True while some process has the slave open (the master's hang-up flag is clear)."""
-        if self.master is None:
-            return False
-        poller = select.poll()
-        poller.register(self.master, select.POLLIN)
-        return all(not events & select.POLLHUP for _, events in poller.poll(0))
-
-    def close(self) -> None:
-        master, self.master = self.master, None
-        if master is not None:
-            os.close(master)
 
 
 class SimulatedArduino:
@@ -199,8 +153,8 @@ class SimulatedArduino:
         self._truth_sink = truth_sink
         self._clock = clock
         self._scenario: Scenario = create_scenario(settings.scenario, settings.seed)
-        self._counters = _Counters()
-        self._pty: _Pty | None = None
+        self._counters = SimArduinoStats()
+        self._pty: PtyDevice | None = None
         self._slave_name = ""
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -211,9 +165,11 @@ class SimulatedArduino:
         self._imu: SimulatedImu | None = None
         self._fmt = settings.fmt
         self._boot_at_s: float | None = None
-        self._t0_s = 0.0
-        self._k = 0
-        self._rate_hz = settings.rate_hz
+        self._truth_zero_s = 0.0
+        """``clock`` reading at device time 0 of this boot: the truth stamps' origin."""
+        self._pace_zero_s = 0.0
+        """``clock`` reading at which device time 0 is due: the truth origin, moved later by
+        each stall."""
         self._decoder = FrameDecoder("binary")
         self._out = bytearray()
 
@@ -233,19 +189,7 @@ class SimulatedArduino:
         return self._thread is not None and self._thread.is_alive()
 
     def stats(self) -> SimArduinoStats:
-        c = self._counters
-        return SimArduinoStats(
-            boots=c.boots,
-            samples_generated=c.samples_generated,
-            samples_sent=c.samples_sent,
-            samples_dropped=c.samples_dropped,
-            bytes_sent=c.bytes_sent,
-            infos_sent=c.infos_sent,
-            commands_received=c.commands_received,
-            commands_rejected=c.commands_rejected,
-            stalls=c.stalls,
-            host_attached=self._attached,
-        )
+        return dataclasses.replace(self._counters, host_attached=self._attached)
 
     def start(self) -> None:
         """Create the pty (and ``link_path``) and start the firmware thread; or SourceError."""
@@ -307,13 +251,13 @@ class SimulatedArduino:
     # ----------------------------------------------------------------- pty and link management
 
     def _plug(self) -> None:
-        pty = _Pty()
+        pty = PtyDevice("the simulator")
         self._pty = pty
         self._slave_name = pty.slave_name
         link = self._settings.link_path
         if link is not None:
             try:
-                _point_link(link, pty.slave_name)
+                point_link(link, pty.slave_name)
             except OSError as exc:
                 pty.close()
                 self._pty = None
@@ -402,28 +346,31 @@ class SimulatedArduino:
         self._boot_at_s = None
         self._imu = SimulatedImu(self._scenario, Mpu9250Model(seed=s.seed), s.rate_hz)
         self._fmt = s.fmt
-        self._rate_hz = self._imu.rate_hz
-        self._t0_s = now
-        self._k = 0
+        self._truth_zero_s = now
+        self._pace_zero_s = now
         self._out.clear()
         self._decoder = FrameDecoder("binary")
         self._counters.boots += 1
         self._send_info()
 
-    def _emit_realtime(self, pty: _Pty, attached: bool) -> float:
+    def _emit_realtime(self, pty: PtyDevice, attached: bool) -> float:
+        imu = self._imu
+        assert imu is not None
         now = self._clock()
-        lag_s = now - self._due_s(self._k)
+        lag_s = now - (self._pace_zero_s + imu.time_s)
         if lag_s > _MAX_LAG_S:
             self._counters.stalls += 1
-            log.debug("simulated Arduino fell %.3f s behind; skipping ahead", lag_s)
-            self._t0_s, self._k = now, 0
-        while self._due_s(self._k) <= now:
+            log.debug("simulated Arduino fell %.3f s behind; resuming from now", lag_s)
+            self._pace_zero_s = now - imu.time_s
+        while self._pace_zero_s + imu.time_s <= now:
             self._emit_sample(attached)
+            if len(self._out) >= _FAST_BATCH_BYTES:
+                self._flush(pty, attached)  # a catch-up burst goes out as the pty takes it
         self._flush(pty, attached)
-        wait_s = max(0.0, self._due_s(self._k) - self._clock())
+        wait_s = max(0.0, self._pace_zero_s + imu.time_s - self._clock())
         return wait_s if attached else min(wait_s, _DETACHED_POLL_S)
 
-    def _emit_fast(self, pty: _Pty, attached: bool) -> float:
+    def _emit_fast(self, pty: PtyDevice, attached: bool) -> float:
         if not attached:
             return _DETACHED_POLL_S
         while len(self._out) < _FAST_BATCH_BYTES:
@@ -431,14 +378,10 @@ class SimulatedArduino:
         self._flush(pty, attached)
         return 0.0 if not self._out else _DETACHED_POLL_S
 
-    def _due_s(self, k: int) -> float:
-        return self._t0_s + k / self._rate_hz
-
     def _emit_sample(self, attached: bool) -> None:
         imu = self._imu
         assert imu is not None
-        t_wall = self._due_s(self._k)
-        self._k += 1
+        t_wall = self._truth_zero_s + imu.time_s
         raw, truth = imu.next_sample()
         self._counters.samples_generated += 1
         if self._truth_sink is not None:
@@ -446,6 +389,7 @@ class SimulatedArduino:
         if self._fmt == "text":
             packet = text_wire.format_sample(raw)
         else:
+            assert raw.seq is not None  # SimulatedImu numbers every sample
             packet = wire.encode_sample(raw, raw.seq)
         self._queue(packet, attached, is_sample=True)
 
@@ -466,35 +410,19 @@ class SimulatedArduino:
         if is_sample:
             self._counters.samples_sent += 1
 
-    def _flush(self, pty: _Pty, attached: bool) -> None:
+    def _flush(self, pty: PtyDevice, attached: bool) -> None:
         if not attached:
             self._out.clear()
             return
-        while self._out and pty.master is not None:
-            try:
-                written = os.write(pty.master, self._out)
-            except BlockingIOError:
-                return  # pty buffer full: keep the backlog, new packets drop past the limit
-            except OSError as exc:
-                if exc.errno != errno.EIO:
-                    raise
-                self._out.clear()  # the host closed the port between the check and the write
-                return
-            self._counters.bytes_sent += written
-            del self._out[:written]
+        written = pty.write_some(self._out)
+        if written is None:
+            self._out.clear()  # the host closed the port between the check and the write
+            return
+        self._counters.bytes_sent += written
+        del self._out[:written]
 
-    def _read_commands(self, pty: _Pty) -> None:
-        while pty.master is not None:
-            try:
-                data = os.read(pty.master, _READ_CHUNK_BYTES)
-            except BlockingIOError:
-                return
-            except OSError as exc:
-                if exc.errno != errno.EIO:
-                    raise
-                return  # host went away; the next step notices the hang-up
-            if not data:
-                return
+    def _read_commands(self, pty: PtyDevice) -> None:
+        while data := pty.read_some(_READ_CHUNK_BYTES):
             corrupt_before = self._decoder.stats.frames_corrupt
             frames = self._decoder.feed(data, self._clock())
             if self._decoder.stats.frames_corrupt != corrupt_before:
@@ -520,12 +448,8 @@ class SimulatedArduino:
                     f"SET_RATE {cmd.rate_hz} Hz out of range {MIN_SET_RATE_HZ}..{MAX_SET_RATE_HZ}"
                 )
                 return
+            # The next sample comes one new period after the last one, on the same device clock.
             imu.set_rate(produced_rate_hz(cmd.rate_hz))
-            # Re-anchor so the next sample is one new period after the last one.
-            if self._k:
-                self._t0_s = self._due_s(self._k - 1)
-                self._k = 1
-            self._rate_hz = imu.rate_hz
             self._send_info()
         elif cmd.type == HostCommandType.SET_RANGES:
             codes = (cmd.gyro_fs_code, cmd.accel_fs_code, cmd.dlpf_cfg)
@@ -572,14 +496,3 @@ class SimulatedArduino:
         if self._wake_r in ready:
             with contextlib.suppress(BlockingIOError):
                 os.read(self._wake_r, 64)
-
-
-def _point_link(link: str, target: str) -> None:
-    """Make ``link`` a symlink to ``target`` atomically; refuse to replace a non-link."""
-    if os.path.lexists(link) and not os.path.islink(link):
-        raise FileExistsError(f"{link} exists and is not a symlink; refusing to replace it")
-    tmp = f"{link}.tmp-{os.getpid()}"
-    if os.path.lexists(tmp):
-        os.unlink(tmp)
-    os.symlink(target, tmp)
-    os.replace(tmp, link)

@@ -27,6 +27,18 @@ MAX_RATE_HZ = 1000.0
 """The MPU-9250's internal sample rate with the DLPF on: the highest the firmware can ask for."""
 
 
+MIN_SET_RATE_HZ = 10
+MAX_SET_RATE_HZ = 1000
+"""SET_RATE range the firmware accepts (PROTOCOL.md, SET_RATE)."""
+
+
+def produced_rate_hz(requested_hz: int) -> float:
+    """The rate the MPU-9250 produces for a SET_RATE request: 1 kHz / (1 + SMPLRT_DIV) with
+    SMPLRT_DIV = round(1000 / rate) - 1 (rounding half up, as the firmware's C ``round``)."""
+    divider = int(1000.0 / requested_hz + 0.5) - 1
+    return 1000.0 / (1 + divider)
+
+
 def _check_rate(rate_hz: float) -> None:
     if not (math.isfinite(rate_hz) and 0 < rate_hz <= MAX_RATE_HZ):
         raise ValueError(f"sample rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz!r}")

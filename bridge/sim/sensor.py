@@ -139,9 +139,14 @@ DEFAULT_DEVICE_ERRORS = SensorErrors(
 Noise densities from the MPU-9250 product spec (gyro 0.01 deg/s/sqrt(Hz), accel 300 ug/sqrt(Hz));
 the gyro bias drifts by about 0.06 deg/s over 10 min of warm-up (6 degC at 0.01 deg/s/degC)."""
 
-DEFAULT_SIM_INFO = DeviceInfo(firmware_version=(0, 1, 0), asa=(176, 177, 165))
-"""The simulated device's INFO: an MPU-9250 with typical AK8963 fuse-ROM adjustments, +/-250 deg/s,
-+/-2 g, DLPF 41 Hz, 200 Hz, magnetometer 16-bit continuous 100 Hz."""
+FIRMWARE_VERSION = (1, 0, 0)
+"""The version firmware/imu_bridge reports in INFO (``FW_VERSION`` in imu_bridge_app.cpp), so the
+simulated board and the real firmware in the simulator introduce themselves alike;
+tests/firmware/test_firmware_version.py keeps the two in step."""
+
+DEFAULT_SIM_INFO = DeviceInfo(firmware_version=FIRMWARE_VERSION, asa=(176, 177, 165))
+"""The simulated device's INFO: the firmware's version, an MPU-9250 with typical AK8963 fuse-ROM
+adjustments, +/-250 deg/s, +/-2 g, DLPF 41 Hz, 200 Hz, magnetometer 16-bit continuous 100 Hz."""
 
 _INT16_MIN, _INT16_MAX = -32768, 32767
 _NOT_NEW = 0xFF & ~int(MagStatus.NEW)
@@ -394,7 +399,7 @@ Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[fl
 
 def _as_matrix3(m: np.ndarray) -> Matrix3:
     r = m.tolist()
-    return (tuple(r[0]), tuple(r[1]), tuple(r[2]))  # type: ignore[return-value]
+    return (tuple(r[0]), tuple(r[1]), tuple(r[2]))
 
 
 def _affine(m: Matrix3, v: list[float] | Vector3, c: Vector3) -> Vector3:

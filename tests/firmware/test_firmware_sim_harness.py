@@ -5,6 +5,12 @@ The test firmware (firmware/sim/testfw) is a line-oriented I2C-to-serial bridge,
 drives real bus transactions through the real pty and checks what the registers returned
 against what the Python side fed. Skipped with a reason when the AVR toolchain or libsimavr is
 missing, except under CI (environment variable CI set), where that is a failure.
+
+Everything is asserted in simulated time (sample instants, counters), never in wall-clock time,
+so a loaded machine only makes the tests slower: waits poll for what must happen, with generous
+time-outs. ``harness_stats()`` doubles as a barrier: its STATS line follows, on the same pipe,
+every USE line the harness printed before it, so afterwards the recorder holds every sample the
+firmware can have read.
 """
 
 from __future__ import annotations
@@ -21,16 +27,7 @@ import pytest
 import serial
 
 from bridge.records import MagStatus, RawSample
-from bridge.sim.firmware import (
-    NACK_MAG,
-    NACK_MPU,
-    FedSample,
-    FirmwareSim,
-    FirmwareSimSettings,
-    HarnessProcess,
-    HarnessSettings,
-    SensorRequest,
-)
+from bridge.sim.firmware import FirmwareSim, FirmwareSimSettings
 from bridge.sim.firmware_build import (
     BUILD_COMMAND,
     ENV_REPO,
@@ -39,9 +36,20 @@ from bridge.sim.firmware_build import (
     run_make,
     toolchain_problem,
 )
+from bridge.sim.harness import (
+    NACK_MAG,
+    NACK_MPU,
+    FedSample,
+    HarnessProcess,
+    HarnessSettings,
+    SensorRequest,
+)
 from bridge.sources.base import SourceError
 
 REPO = Path(__file__).resolve().parents[2]
+TIMEOUT_S = 30.0
+"""Bound on any wait for the simulation, in wall-clock seconds: far longer than a loaded machine
+needs, so it only ends a test that hangs."""
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +99,7 @@ class Recorder:
     def by_index(self) -> dict[int, FedSample]:
         return {f.request.index: f for f in self.snapshot()}
 
-    def get(self, index: int, timeout_s: float = 2.0) -> FedSample:
+    def get(self, index: int, timeout_s: float = TIMEOUT_S) -> FedSample:
         """The fed sample `index`; its USE line may still be on its way when the firmware's
         reply (through the pty) has already arrived."""
         deadline = time.monotonic() + timeout_s
@@ -102,15 +110,33 @@ class Recorder:
             assert time.monotonic() < deadline, f"sample {index} was never used"
             time.sleep(0.005)
 
+    def wait_for(self, what: str, check: Callable[[list[FedSample]], bool]) -> list[FedSample]:
+        """The samples used so far, once ``check`` holds for them."""
+        deadline = time.monotonic() + TIMEOUT_S
+        while not check(items := self.snapshot()):
+            assert time.monotonic() < deadline, f"never {what}; {len(items)} samples used"
+            time.sleep(0.005)
+        return items
+
+
+def wait_sim_time(harness: HarnessProcess, seconds: float) -> dict[str, int]:
+    """Let ``seconds`` of simulated time pass; the harness's counters after that."""
+    target = harness.harness_stats()["sim_ns"] + round(seconds * 1e9)
+    deadline = time.monotonic() + TIMEOUT_S
+    while (stats := harness.harness_stats())["sim_ns"] < target:
+        assert time.monotonic() < deadline, f"simulated time stuck at {stats['sim_ns']} ns"
+        time.sleep(0.01)
+    return stats
+
 
 class Board:
     """The test firmware on the other end of the pty."""
 
     def __init__(self, port: str) -> None:
-        self.serial = serial.Serial(port, 500000, timeout=2.0)
+        self.serial = serial.Serial(port, 500000, timeout=TIMEOUT_S)
         # Opening resets the MCU, which then prints its banner. Bytes of the power-on banner
         # that were on the line when the port opened may come first, as on a real UART.
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + TIMEOUT_S
         line = b""
         while line != b"TESTFW 1\n":
             assert time.monotonic() < deadline, f"no boot banner; last line {line!r}"
@@ -208,6 +234,7 @@ def test_pty_carries_the_boot_banner_and_every_byte_value(start, board_of) -> No
 def test_every_open_resets_the_mcu_while_simulated_time_goes_on(start, board_of) -> None:
     harness, recorder = start()
     board_of(harness).close()
+    harness.harness_stats()  # every sample used so far is in the recorder
     t_first = recorder.snapshot()[-1].request.time_s
     board_of(harness)  # banner checked again
     stats = harness.harness_stats()
@@ -278,22 +305,26 @@ def test_sample_rate_follows_smplrt_div_and_sleep(start, board_of) -> None:
     board = board_of(harness)
     assert board.write(MPU, 0x1A, 0x01) == "OK"
     assert board.write(MPU, 0x19, 0x09) == "OK"  # 1 kHz / 10 = 100 Hz
-    time.sleep(0.3)
-    tail = [f for f in recorder.snapshot() if f.request.dlpf_cfg == 1][-10:]
+    harness.harness_stats()  # the samples used before the rate changed are in the recorder
+    before = len(recorder.snapshot())
+    # The first sample after the change keeps its instant; the period changes after it.
+    slow = recorder.wait_for("11 samples at 100 Hz", lambda fed: len(fed) >= before + 11)
+    tail = slow[-10:]
+    assert all(f.request.dlpf_cfg == 1 for f in tail)
     gaps = [b.request.time_s - a.request.time_s for a, b in itertools.pairwise(tail)]
     assert gaps == pytest.approx([0.010] * 9, abs=1e-9)
     assert board.write(MPU, 0x6B, 0x41) == "OK"  # SLEEP
-    time.sleep(0.05)  # samples used before the write may still be on their way
+    harness.harness_stats()  # the samples used before the write are in the recorder now
     count = len(recorder.snapshot())
-    time.sleep(0.1)
+    asleep = wait_sim_time(harness, 0.1)  # ten periods
     assert len(recorder.snapshot()) == count
     assert board.write(MPU, 0x6B, 0x01) == "OK"
-    time.sleep(0.1)
-    assert len(recorder.snapshot()) >= count + 5
+    recorder.wait_for("5 samples after waking", lambda fed: len(fed) >= count + 5)
+    assert harness.harness_stats()["mpu_samples"] >= asleep["mpu_samples"] + 5
 
 
 def test_int_pin_latched_and_pulsed_with_polarity(start, board_of) -> None:
-    harness, _ = start()
+    harness, recorder = start()
     board = board_of(harness)
     assert board.int_pin() == 0  # not enabled: idle low
     assert board.write(MPU, 0x1A, 0x03) == "OK"
@@ -301,17 +332,24 @@ def test_int_pin_latched_and_pulsed_with_polarity(start, board_of) -> None:
     assert board.write(MPU, 0x37, 0x20) == "OK"  # latched, active high
     assert board.write(MPU, 0x38, 0x01) == "OK"  # raw data ready interrupt
     board.read(MPU, 0x3A, 1)  # clear what is pending
-    deadline = time.monotonic() + 1.0
+    deadline = time.monotonic() + TIMEOUT_S
     while board.int_pin() == 0:
         assert time.monotonic() < deadline, "INT never asserted"
-    # The next data-ready is ~256 ms away: the following steps are far quicker.
+    assert board.int_pin() == 1  # latched: it stays asserted
+    # Asleep, the sensor makes no further data-ready, however long the host takes.
+    assert board.write(MPU, 0x6B, 0x41) == "OK"
+    assert board.int_pin() == 1
     assert board.read(MPU, 0x3A, 1) == [0x01]  # reading INT_STATUS clears it and the pin
     assert board.int_pin() == 0
     assert board.read(MPU, 0x3A, 1) == [0x00]
     assert board.write(MPU, 0x37, 0xA0) == "OK"  # active low: idles high
     assert board.int_pin() == 1
     assert board.write(MPU, 0x37, 0x00) == "OK"  # 50 us pulses: idle low, status stays set
-    time.sleep(0.3)
+    harness.harness_stats()
+    used = len(recorder.snapshot())
+    assert board.write(MPU, 0x6B, 0x01) == "OK"  # awake: the next data-ready pulses
+    recorder.wait_for("a data-ready after waking", lambda fed: len(fed) > used)
+    assert board.write(MPU, 0x6B, 0x41) == "OK"  # asleep again: the last pulse has ended
     assert board.int_pin() == 0
     assert board.read(MPU, 0x3A, 1) == [0x01]
 
@@ -351,7 +389,9 @@ def test_ak8963_continuous_mode_drdy_dor_and_data(start, board_of) -> None:
     _set_200hz(board)
     assert board.write(MPU, 0x37, 0x02) == "OK"
     assert board.write(AK, 0x0A, 0x16) == "OK"  # 16-bit, 100 Hz
-    time.sleep(0.05)  # several measurements, none read
+    recorder.wait_for(  # several measurements, none read
+        "4 AK8963 measurements", lambda fed: sum(f.request.mag_ticks > 0 for f in fed) >= 4
+    )
     assert board.write(AK, 0x0A, 0x10) == "OK"  # power-down: no more measurements
     block = board.read(AK, 0x02, 8)  # ST1, HXL..HZH, ST2
     assert block[0] == 0x03  # DRDY | DOR (measurements were skipped)
@@ -364,7 +404,7 @@ def test_ak8963_continuous_mode_drdy_dor_and_data(start, board_of) -> None:
     assert later == []  # the registers hold the latest measurement
     assert board.read(AK, 0x02, 1) == [0x00]  # read through ST2: DRDY and DOR cleared
     # 100 Hz on the simulated clock: a measurement with every second 200 Hz sample.
-    ticks = [f.request.time_s for f in recorder.snapshot() if f.request.mag_ticks]
+    ticks = [f.request.time_s for f in fed.values() if f.request.mag_ticks]
     assert len(ticks) >= 4
     gaps = [b - a for a, b in itertools.pairwise(ticks)]
     assert gaps == pytest.approx([0.010] * len(gaps), abs=1e-9)
@@ -375,7 +415,8 @@ def test_ak8963_single_measurement(start, board_of) -> None:
     board = board_of(harness)
     assert board.write(MPU, 0x37, 0x02) == "OK"
     assert board.write(AK, 0x0A, 0x11) == "OK"  # 16-bit single measurement
-    time.sleep(0.05)
+    recorder.wait_for("the measurement", lambda fed: any(f.request.mag_ticks for f in fed))
+    wait_sim_time(harness, 0.02)  # and no second one
     assert board.read(AK, 0x0A, 1) == [0x10]  # back in power-down by itself
     block = board.read(AK, 0x02, 8)
     assert block[0] == 0x01  # one measurement: DRDY without DOR
@@ -395,11 +436,11 @@ def test_ak8963_14_bit_mode_and_overflow(start, board_of) -> None:
             mag_status=int(MagStatus.NEW | MagStatus.OVERFLOW),
         ), None
 
-    harness, _ = start(provider=overflowing)
+    harness, recorder = start(provider=overflowing)
     board = board_of(harness)
     assert board.write(MPU, 0x37, 0x02) == "OK"
     assert board.write(AK, 0x0A, 0x06) == "OK"  # 14-bit, 100 Hz
-    time.sleep(0.03)
+    recorder.wait_for("a measurement", lambda fed: any(f.request.mag_ticks for f in fed))
     block = board.read(AK, 0x02, 8)
     assert block[0] & 0x01
     assert _mag_words(block) == (25, -30, 1001)  # 16-bit counts / 4, rounded
@@ -407,13 +448,15 @@ def test_ak8963_14_bit_mode_and_overflow(start, board_of) -> None:
 
 
 def test_ak8963_soft_reset_powers_down(start, board_of) -> None:
-    board = board_of(start()[0])
+    harness, recorder = start()
+    board = board_of(harness)
     assert board.write(MPU, 0x37, 0x02) == "OK"
     assert board.write(AK, 0x0A, 0x16) == "OK"
     assert board.write(AK, 0x0B, 0x01) == "OK"  # CNTL2 SRST
     assert board.read(AK, 0x0A, 1) == [0x00]
-    time.sleep(0.03)
+    wait_sim_time(harness, 0.03)  # three periods of continuous mode 2
     assert board.read(AK, 0x02, 1) == [0x00]  # no measurement in power-down
+    assert not any(f.request.mag_ticks for f in recorder.snapshot())
 
 
 # --------------------------------------------------------------------------- faults, feed, pacing
@@ -440,7 +483,7 @@ def test_signals_toggle_the_fault_for_manual_use(start, board_of) -> None:
     assert harness.pid is not None
 
     def who_am_i_until(reply: str) -> None:
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + TIMEOUT_S
         while board.cmd("R 68 75 1") != reply:
             assert time.monotonic() < deadline, f"never got {reply!r}"
 
@@ -456,34 +499,72 @@ def test_fault_mask_at_start(start, board_of) -> None:
 
 
 def test_harness_stops_when_the_provider_falls_silent(start) -> None:
+    release = threading.Event()
+
     def stalls(req: SensorRequest) -> tuple[RawSample, None]:
         if req.index == 30:
-            time.sleep(1.0)
+            release.wait(TIMEOUT_S)  # silent until the harness has given up
         return _encoded(req)
 
-    harness, recorder = start(provider=stalls, data_timeout_s=0.3)
-    assert harness.wait(5.0) == 4
+    harness, recorder = start(provider=stalls, data_timeout_s=1.0)
+    deadline = time.monotonic() + TIMEOUT_S
+    try:
+        while harness.running:  # the harness gives up while the provider is still silent
+            assert time.monotonic() < deadline, "the harness kept waiting for the record"
+            time.sleep(0.01)
+    finally:
+        release.set()
+    assert harness.wait(TIMEOUT_S) == 4  # and the released feed reads its last lines
     assert harness.counters.exit_reason == "no-data"
     assert "no record for sample 30" in harness.stderr_tail()
     assert [f.request.index for f in recorder.snapshot()] == list(range(30))
 
 
-@pytest.mark.parametrize("realtime", [True, False])
-def test_simulated_time_is_paced_to_real_time(start, realtime: bool) -> None:
-    harness, _ = start(realtime=realtime)
-    t0, s0 = time.monotonic(), harness.harness_stats()["sim_ns"]
-    time.sleep(0.6)
-    t1, s1 = time.monotonic(), harness.harness_stats()["sim_ns"]
-    speed = (s1 - s0) * 1e-9 / (t1 - t0)
-    if realtime:
-        assert speed == pytest.approx(1.0, abs=0.1)
-    else:
-        assert speed > 1.5
+def test_paced_simulated_time_never_runs_ahead_of_real_time(start) -> None:
+    harness, _ = start()
+    seen = [harness.harness_stats()["sim_ns"]]
+    deadline = time.monotonic() + TIMEOUT_S
+    while seen[-1] < 300_000_000:
+        assert time.monotonic() < deadline, f"simulated time stuck at {seen[-1]} ns"
+        stats = harness.harness_stats()
+        # Simulated time t is reached at epoch + t on the clock at the earliest; one 200 us
+        # slice (and the 100 us the pacing tolerates) may run before the harness checks.
+        assert stats["sim_ns"] * 1e-9 <= time.monotonic() - harness.epoch_s + 0.001
+        seen.append(stats["sim_ns"])
+        time.sleep(0.02)
+    assert seen == sorted(seen)
+    assert stats["host_waits"] == 0
+
+
+def test_unpaced_simulated_time_never_waits_for_the_clock(start) -> None:
+    harness, _ = start(realtime=False)
+    stats = wait_sim_time(harness, 0.3)
+    assert stats["sleeps"] == 0 and stats["lags"] == 0
+
+
+def test_unpaced_waits_for_a_slow_host_instead_of_losing_output(start, board_of) -> None:
+    """Lock-step: a host that stops reading stops simulated time; nothing is dropped."""
+    harness, _ = start(realtime=False)
+    board = board_of(harness)
+    # 3060 lines of 44 bytes, more than the pty and the harness's ring hold; 60 bytes of
+    # commands, which testfw's 63-byte receive buffer takes at once.
+    polls, per_poll = 12, 0xFF
+    board.serial.write(f"P {per_poll:x}\n".encode() * polls)
+    deadline = time.monotonic() + TIMEOUT_S
+    while (stats := harness.harness_stats())["host_waits"] == 0:
+        assert time.monotonic() < deadline, f"the harness never waited for the host: {stats}"
+        time.sleep(0.01)
+    time.sleep(0.2)  # the host still does not read: simulated time stands still
+    assert harness.harness_stats()["sim_ns"] == stats["sim_ns"]
+    lines = [board.serial.readline() for _ in range(polls * per_poll)]
+    assert all(line.startswith(b"S ") and len(line) == 44 for line in lines), lines[-3:]
+    stats = harness.harness_stats()
+    assert stats["dropped_full"] == 0 and stats["host_waits"] >= 1
 
 
 def test_duration_ends_the_run_after_that_much_simulated_time(start) -> None:
     harness, recorder = start(realtime=False, duration_s=0.25)
-    assert harness.wait(5.0) == 0
+    assert harness.wait(TIMEOUT_S) == 0
     assert harness.counters.exit_reason == "duration"
     last = recorder.snapshot()[-1].request.time_s
     assert 0.24 <= last <= 0.25

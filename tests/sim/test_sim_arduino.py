@@ -1,5 +1,11 @@
 """The simulated Arduino on a real pty, read through SerialSource like a real board: frames at
-the configured rate, host commands, text format, unplug/replug, back-pressure, and captures."""
+the configured rate, host commands, text format, unplug/replug, back-pressure, and captures.
+
+Nothing here depends on how fast the machine is: streams are read by count and checked by
+sequence number and device time; the pacing itself is checked against a clock the test moves
+(``ManualClock``), or as "never ahead of the clock", which holds at any speed. Waits poll with
+generous time-outs that only end a test that hangs.
+"""
 
 from __future__ import annotations
 
@@ -18,9 +24,13 @@ from bridge.protocol.text import parse_line
 from bridge.records import DeviceInfo, DeviceText, HostCommand, HostCommandType, RawSample
 from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
 from bridge.sim.motion import TruthState
+from bridge.sim.sensor import DEFAULT_SIM_INFO
 from bridge.sources.base import SourceError, SourceEventKind
 from bridge.sources.capture import CaptureSource, CaptureWriter
 from bridge.sources.serial_port import SerialSettings, SerialSource
+
+TIMEOUT_S = 30.0
+"""Bound on any wait, in wall-clock seconds: far longer than a loaded machine needs."""
 
 
 class Truths:
@@ -31,6 +41,21 @@ class Truths:
     def __call__(self, t_wall: float, truth: TruthState) -> None:
         with self.lock:
             self.items.append((t_wall, truth))
+
+    def stamps(self) -> list[float]:
+        with self.lock:
+            return [t for t, _ in self.items]
+
+
+class ManualClock:
+    """A clock (s) that only moves when the test moves it: the simulator's pacing then does
+    exactly what the test says, however slow the machine."""
+
+    def __init__(self, start_s: float = 0.0) -> None:
+        self.now_s = start_s
+
+    def __call__(self) -> float:
+        return self.now_s
 
 
 @pytest.fixture
@@ -64,15 +89,9 @@ def open_source() -> Iterator[Callable[..., SerialSource]]:
         source.close()
 
 
-def collect(source: SerialSource, decoder: FrameDecoder, duration_s: float) -> list:
-    frames = []
-    end = time.monotonic() + duration_s
-    while time.monotonic() < end:
-        frames.extend(decoder.feed(source.read(0.02), time.monotonic()))
-    return frames
-
-
-def wait_for(source: SerialSource, decoder: FrameDecoder, pred, timeout_s: float = 2.0) -> list:
+def wait_for(
+    source: SerialSource, decoder: FrameDecoder, pred, timeout_s: float = TIMEOUT_S
+) -> list:
     """Frames read until one satisfies ``pred`` (with the rest of that read after it)."""
     frames = []
     end = time.monotonic() + timeout_s
@@ -81,6 +100,33 @@ def wait_for(source: SerialSource, decoder: FrameDecoder, pred, timeout_s: float
         if any(pred(f) for f in frames):
             return frames
     raise AssertionError(f"no matching frame within {timeout_s} s; got {len(frames)} frames")
+
+
+def read_samples(source: SerialSource, decoder: FrameDecoder, count: int) -> list:
+    """Frames read until they hold ``count`` samples (the rest of that read included)."""
+    frames: list = []
+    end = time.monotonic() + TIMEOUT_S
+    while len(samples_of(frames)) < count:
+        assert time.monotonic() < end, f"{len(samples_of(frames))} of {count} samples"
+        frames.extend(decoder.feed(source.read(0.02), time.monotonic()))
+    return frames
+
+
+def read_bytes(source: SerialSource, done) -> bytes:
+    """Bytes read until ``done(data)``."""
+    data = b""
+    end = time.monotonic() + TIMEOUT_S
+    while not done(data):
+        assert time.monotonic() < end, f"gave up after {len(data)} bytes"
+        data += source.read(0.02)
+    return data
+
+
+def eventually(what: str, check) -> None:
+    end = time.monotonic() + TIMEOUT_S
+    while not check():
+        assert time.monotonic() < end, f"never {what}"
+        time.sleep(0.005)
 
 
 def samples_of(frames: list) -> list[RawSample]:
@@ -100,8 +146,7 @@ def is_info(frame: object) -> bool:
 
 
 def test_opening_boots_the_board_and_samples_arrive_at_rate(make_sim, open_source) -> None:
-    truths = Truths()
-    sim = make_sim(truth_sink=truths, rate_hz=200.0)
+    sim = make_sim(rate_hz=200.0)
     assert os.path.islink(sim.port)
     source = open_source(sim.port)
     decoder = FrameDecoder("binary")
@@ -109,25 +154,35 @@ def test_opening_boots_the_board_and_samples_arrive_at_rate(make_sim, open_sourc
     info = first[0]  # INFO is the first thing the rebooted board says
     assert isinstance(info, DeviceInfo)
     assert info.rate_hz == 200 and info.who_am_i == 0x71
-    start = time.monotonic()
-    frames = collect(source, decoder, 1.0)
-    elapsed = time.monotonic() - start
-    samples = samples_of(first + frames)
-    assert 0.85 * 200 * elapsed <= len(samples) <= 1.1 * 200 * elapsed + 5
+    assert info.firmware_version == DEFAULT_SIM_INFO.firmware_version
+    samples = samples_of(first + read_samples(source, decoder, 200))
     seqs = [s.seq for s in samples]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # no gaps: nothing lost
     assert seqs[0] == 1  # INFO took seq 0
     dts = {b.time_us - a.time_us for a, b in itertools.pairwise(samples)}
     assert dts == {5000}
+    assert samples[0].time_us == 0  # the device clock starts at the boot
     stats = sim.stats()
-    assert stats.host_attached and stats.boots >= 1 and stats.stalls == 0
-    # Ground truth is stamped on the simulator clock at each sample's due time.
-    with truths.lock:
-        stamps = [t for t, _ in truths.items]
-    assert len(stamps) >= len(samples)
-    steps = [b - a for a, b in zip(stamps[-100:], stamps[-99:], strict=False)]
-    assert all(abs(step - 0.005) < 1e-9 for step in steps)
-    assert abs(stamps[-1] - time.monotonic()) < 0.1
+    assert stats.host_attached and stats.boots >= 1
+
+
+def test_truth_is_stamped_on_the_device_clock_never_after_the_sample_arrives(
+    make_sim, open_source
+) -> None:
+    truths = Truths()
+    # Booted once, at start: sample k (seq k + 1, after INFO) is truth k.
+    sim = make_sim(truth_sink=truths, rate_hz=200.0, reset_on_open=False)
+    source = open_source(sim.port)
+    samples = samples_of(read_samples(source, FrameDecoder("binary"), 200))
+    stamps = truths.stamps()
+    assert sim.stats().boots == 1
+    t0_us, t0_s = samples[0].time_us, stamps[samples[0].seq - 1]
+    for s in samples:
+        stamp = stamps[s.seq - 1]
+        # As far apart as the device's timestamps say...
+        assert stamp - t0_s == pytest.approx((s.time_us - t0_us) * 1e-6, abs=1e-9)
+        # ...and paced: due at its stamp, never sent before it (at any machine speed).
+        assert s.arrival_s >= stamp
 
 
 def test_request_info_is_answered(make_sim, open_source) -> None:
@@ -135,13 +190,11 @@ def test_request_info_is_answered(make_sim, open_source) -> None:
     source = open_source(sim.port)
     decoder = FrameDecoder("binary")
     wait_for(source, decoder, is_info)
-    collect(source, decoder, 0.1)
+    read_samples(source, decoder, 20)
     send(source, HostCommand(HostCommandType.REQUEST_INFO))
-    t0 = time.monotonic()
-    wait_for(source, decoder, is_info, timeout_s=1.0)
-    assert time.monotonic() - t0 < 0.2
+    wait_for(source, decoder, is_info)
     assert sim.stats().commands_received == 1
-    assert samples_of(collect(source, decoder, 0.1))  # and the samples go on
+    read_samples(source, decoder, 20)  # and the samples go on
     assert decoder.stats.samples_lost == 0 and decoder.stats.device_restarts == 0
 
 
@@ -151,14 +204,14 @@ def test_set_rate_changes_the_frame_rate(make_sim, open_source) -> None:
     decoder = FrameDecoder("binary")
     wait_for(source, decoder, is_info)
     send(source, HostCommand(HostCommandType.SET_RATE, rate_hz=50))
-    info = infos_of(wait_for(source, decoder, is_info))[-1]
+    frames = wait_for(source, decoder, is_info)
+    info = infos_of(frames)[-1]
     assert info.rate_hz == 50
-    start = time.monotonic()
-    samples = samples_of(collect(source, decoder, 1.0))
-    elapsed = time.monotonic() - start
-    assert 0.8 * 50 * elapsed <= len(samples) <= 1.2 * 50 * elapsed + 3
+    after_info = frames[frames.index(info) + 1 :]
+    samples = samples_of(after_info + read_samples(source, decoder, 50))
     dts = [b.time_us - a.time_us for a, b in itertools.pairwise(samples)]
     assert set(dts) == {20000}
+    assert decoder.stats.samples_lost == 0
     # The firmware can only divide 1 kHz: 400 Hz requested gives SMPLRT_DIV 2, 333 Hz.
     send(source, HostCommand(HostCommandType.SET_RATE, rate_hz=400))
     assert infos_of(wait_for(source, decoder, is_info))[-1].rate_hz == 333
@@ -213,10 +266,7 @@ def test_set_ranges_is_reported_in_info(make_sim, open_source) -> None:
 def test_text_format_lines_parse(make_sim, open_source) -> None:
     sim = make_sim(fmt="text", rate_hz=100.0, scenario="still")
     source = open_source(sim.port, baud=115200)
-    data = b""
-    end = time.monotonic() + 0.8
-    while time.monotonic() < end:
-        data += source.read(0.02)
+    data = read_bytes(source, lambda d: d.count(b"\n") > 50)
     lines = data.split(b"\n")
     complete = [line + b"\n" for line in lines[:-1] if line]
     assert len(complete) >= 50
@@ -234,18 +284,16 @@ def test_set_format_switches_to_text(make_sim, open_source) -> None:
     decoder = FrameDecoder("binary")
     wait_for(source, decoder, is_info)
     send(source, HostCommand(HostCommandType.SET_FORMAT, text_format=True))
-    data = b""
-    end = time.monotonic() + 0.4
-    while time.monotonic() < end:
-        data += source.read(0.02)
-    lines = data.split(b"\n")[-5:-1]  # ~80 lines at 200 Hz: the last complete ones are text
-    assert len(lines) == 4
+    # Binary packets end in 0x00, which text never contains: what follows the last one is text.
+    data = read_bytes(source, lambda d: d.rpartition(b"\x00")[2].count(b"\n") >= 5)
+    lines = data.rpartition(b"\x00")[2].split(b"\n")[1:-1]  # the first may be cut short
+    assert len(lines) >= 4
     for line in lines:
         parse_line(line + b"\n")
     send(source, HostCommand(HostCommandType.SET_FORMAT, text_format=False))
     decoder = FrameDecoder("binary")  # the text lines still in flight count as corrupt
-    frames = wait_for(source, decoder, is_info)
-    assert samples_of(frames + collect(source, decoder, 0.1))
+    wait_for(source, decoder, is_info)
+    read_samples(source, decoder, 5)
 
 
 def test_unplug_and_replug(make_sim, open_source) -> None:
@@ -253,35 +301,35 @@ def test_unplug_and_replug(make_sim, open_source) -> None:
     source = open_source(sim.port, reconnect_initial_s=0.05, reconnect_max_s=0.2)
     decoder = FrameDecoder("binary")
     wait_for(source, decoder, is_info)
-    assert samples_of(collect(source, decoder, 0.2))
+    read_samples(source, decoder, 10)
     sim.unplug()
     assert not os.path.lexists(sim.port)
-    t0 = time.monotonic()
-    got = b"".join(source.read(0.05) for _ in range(6))  # may drain a few bytes in flight
-    assert time.monotonic() - t0 < 1.0
+    for _ in range(6):  # may drain a few bytes in flight; each read returns, none hangs
+        source.read(0.05)
     assert not source.connected
     assert [e.kind for e in source.drain_events()] == [SourceEventKind.DISCONNECTED]
     assert source.read(0.05) == b""
-    del got
     sim.replug()
-    deadline = time.monotonic() + 3.0
-    while not source.connected and time.monotonic() < deadline:
+    deadline = time.monotonic() + TIMEOUT_S
+    while not source.connected:
+        assert time.monotonic() < deadline, "never reconnected"
         assert source.read(0.05) == b""
     assert [e.kind for e in source.drain_events()] == [SourceEventKind.RECONNECTED]
     decoder = FrameDecoder("binary")  # a new byte stream after a reconnect
     frames = wait_for(source, decoder, is_info)
     assert isinstance(frames[0], DeviceInfo)
-    after = samples_of(frames + collect(source, decoder, 0.3))
-    assert len(after) > 30
+    after = samples_of(frames + read_samples(source, decoder, 30))
     assert after[0].seq == 1  # rebooted: INFO took 0
+    seqs = [s.seq for s in after]
+    assert seqs == list(range(1, len(after) + 1))
 
 
 def test_nobody_listening_drops_and_never_blocks(make_sim) -> None:
     sim = make_sim(rate_hz=1000.0, reset_on_open=False)
-    time.sleep(0.3)
+    eventually("150 samples generated", lambda: sim.stats().samples_generated > 150)
+    sim.stop()  # the counters hold still from here
     stats = sim.stats()
     assert not stats.host_attached
-    assert stats.samples_generated > 150
     assert stats.samples_dropped == stats.samples_generated
     assert stats.bytes_sent == 0
 
@@ -292,24 +340,25 @@ def test_slow_reader_loses_whole_packets_not_the_thread(make_sim, open_source) -
     decoder = FrameDecoder("binary")
     frames = wait_for(source, decoder, is_info)
     dropped_before = sim.stats().samples_dropped  # any generated before the port was open
-    time.sleep(1.2)  # ~38 kB produced, more than the pty and the simulator's backlog hold
+    # Not reading: the pty buffer and the simulator's backlog fill up, then packets drop.
+    eventually("a packet dropped", lambda: sim.stats().samples_dropped > dropped_before)
     stats = sim.stats()
-    assert stats.samples_dropped > dropped_before, stats
     # Read through the backlog (the pty buffer and the simulator's queue) to the first fresh
-    # sample; on a loaded machine draining ~20 kB of pty can take a while.
+    # sample.
     gaps: list[int] = []
-    deadline = time.monotonic() + 3.0
-    while not gaps and time.monotonic() < deadline:
-        frames += collect(source, decoder, 0.1)
+    deadline = time.monotonic() + TIMEOUT_S
+    while not gaps:
+        assert time.monotonic() < deadline, f"no gap in the sequence; {stats}"
+        frames += decoder.feed(source.read(0.02), time.monotonic())
         seqs = [s.seq for s in samples_of(frames)]
         gaps = [b - a for a, b in itertools.pairwise(seqs) if b - a != 1]
     # Whole packets were lost, without corrupting any frame.
-    assert gaps and all(g > 1 for g in gaps), (stats, gaps, len(seqs))
+    assert all(g > 1 for g in gaps), (stats, gaps, len(seqs))
     assert decoder.stats.samples_lost == sum(g - 1 for g in gaps)
     assert decoder_errors(decoder) == 0
-    t0 = time.monotonic()
+    threads = [t for t in threading.enumerate() if t.name == "sim-arduino"]
     sim.stop()
-    assert time.monotonic() - t0 < 1.0
+    assert not any(t.is_alive() for t in threads)  # the thread was never stuck on the pty
 
 
 def decoder_errors(decoder: FrameDecoder) -> int:
@@ -317,36 +366,61 @@ def decoder_errors(decoder: FrameDecoder) -> int:
 
 
 def test_not_realtime_runs_as_fast_as_the_reader(make_sim, open_source) -> None:
-    sim = make_sim(realtime=False, rate_hz=200.0)
+    # The clock never moves: paced, the board would send one sample; in lock-step with the
+    # reader it sends as many as the reader takes, and loses none.
+    sim = make_sim(realtime=False, rate_hz=200.0, clock=ManualClock(), boot_delay_s=0.0)
     source = open_source(sim.port)
-    decoder = FrameDecoder("binary")
-    wait_for(source, decoder, is_info)
-    start = time.monotonic()
-    samples: list[RawSample] = []
-    while len(samples) < 2000 and time.monotonic() - start < 3.0:
-        samples.extend(samples_of(decoder.feed(source.read(0.02), time.monotonic())))
-    assert len(samples) >= 2000
-    assert time.monotonic() - start < 3.0  # 10 s of data at 200 Hz
+    samples = samples_of(read_samples(source, FrameDecoder("binary"), 2000))  # 10 s of data
     seqs = [s.seq for s in samples]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # back-pressure, not loss
+    assert {b.time_us - a.time_us for a, b in itertools.pairwise(samples)} == {5000}
     assert sim.stats().samples_dropped == 0
 
 
-def test_stall_skips_ahead_instead_of_bursting(make_sim, open_source) -> None:
-    offset = [0.0]
-
-    def clock() -> float:
-        return time.monotonic() + offset[0]
-
-    sim = make_sim(clock=clock, rate_hz=200.0)
+def _paced_by(clock: ManualClock, make_sim, open_source, truths: Truths):
+    """A 200 Hz board on ``clock``, booted at 0 before the host opened the port, and the first
+    100 samples the host got after the clock moved to 0.5 s."""
+    sim = make_sim(
+        clock=clock, truth_sink=truths, rate_hz=200.0, reset_on_open=False, boot_delay_s=0.0
+    )
     source = open_source(sim.port)
+    eventually("the host seen", lambda: sim.stats().host_attached)
     decoder = FrameDecoder("binary")
-    wait_for(source, decoder, is_info)
-    collect(source, decoder, 0.1)
-    offset[0] = 2.0  # the simulator's clock jumps 2 s: 400 samples "late"
-    samples = samples_of(collect(source, decoder, 0.3))
+    clock.now_s = 0.5  # the samples due at 0.005 .. 0.5 s: 100
+    return sim, source, decoder, samples_of(read_samples(source, decoder, 100))
+
+
+def _check_device_clock(samples: list[RawSample], truths: Truths) -> None:
+    """No sample skipped, device time in 5 ms steps, truth stamped on the device's clock."""
+    seqs = [s.seq for s in samples]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    assert {b.time_us - a.time_us for a, b in itertools.pairwise(samples)} == {5000}
+    stamps = truths.stamps()  # booted at clock 0: truth k is seq k + 1, at device time
+    for s in samples:
+        assert stamps[s.seq - 1] == pytest.approx(s.time_us * 1e-6, abs=1e-9)
+
+
+def test_falling_behind_catches_up_without_skipping(make_sim, open_source) -> None:
+    clock, truths = ManualClock(), Truths()
+    sim, source, decoder, first = _paced_by(clock, make_sim, open_source, truths)
+    assert first[-1].time_us == 500_000  # due at 0.5 s: sent, the next one not
+    clock.now_s = 1.3  # 0.8 s late (a loaded machine): the 160 samples due go out at once
+    later = samples_of(read_samples(source, decoder, 160))
+    assert later[-1].time_us == 1_300_000
+    _check_device_clock(first + later, truths)
+    assert sim.stats().stalls == 0
+
+
+def test_stall_resumes_from_now_on_the_same_device_clock(make_sim, open_source) -> None:
+    clock, truths = ManualClock(), Truths()
+    sim, source, decoder, first = _paced_by(clock, make_sim, open_source, truths)
+    clock.now_s = 3.0  # the clock jumps 2.5 s (a stalled machine): no burst of 500 samples
+    eventually("the stall noticed", lambda: sim.stats().stalls == 1)
+    clock.now_s = 3.1  # 0.1 s on: 20 samples, continuing the device clock where it was
+    later = samples_of(read_samples(source, decoder, 21))
+    assert later[-1].time_us == 500_000 + 21 * 5000
+    _check_device_clock(first + later, truths)
     assert sim.stats().stalls == 1
-    assert len(samples) < 0.3 * 200 * 1.3 + 5  # no burst of the missed 400
 
 
 def test_capture_round_trip_of_a_live_session(make_sim, tmp_path: Path) -> None:
@@ -355,11 +429,11 @@ def test_capture_round_trip_of_a_live_session(make_sim, tmp_path: Path) -> None:
     writer = CaptureWriter(SerialSource(SerialSettings(port=sim.port)), path)
     writer.open()
     live = b""
-    end = time.monotonic() + 0.5
-    while time.monotonic() < end:
+    end = time.monotonic() + TIMEOUT_S
+    while len(live) <= 1000:
+        assert time.monotonic() < end, f"only {len(live)} bytes"
         live += writer.read(0.02)
     writer.close()
-    assert len(live) > 1000
     replay = CaptureSource(path, speed=0)
     replay.open()
     replayed = b""

@@ -33,6 +33,9 @@
 #define NS_PER_S 1000000000ull
 #define INT_PULSE_NS 50000ull
 #define RESET_SETTLE_NS 3000000ull   /* host quiet this long after a flush: reset (DTR) */
+#define HOST_BACKLOG_MAX 4096u       /* unpaced: UART bytes the host may leave unread before
+                                        simulated time waits for it (lock-step with the host) */
+#define HOST_WAIT_NS 5000000L        /* longest single wait for the host or for real time */
 
 typedef struct options_t {
 	const char *elf;
@@ -65,11 +68,16 @@ typedef struct harness_t {
 	avr_irq_t *twi_in;
 	avr_irq_t *int_irq;
 	uint64_t base_ns;            /* simulated time before the last AVR reset */
-	uint64_t anchor_mono_ns;     /* CLOCK_MONOTONIC at simulated time 0 (realtime pacing) */
+	uint64_t anchor_mono_ns;     /* CLOCK_MONOTONIC at simulated time 0 (realtime pacing;
+	                                moves later at each ANCHOR) */
 	int int_level;
 	uint64_t reset_due_mono_ns;  /* reset the MCU at this CLOCK_MONOTONIC time (0: no) */
 	uint64_t slice_cycles;
 	uint64_t resets, lags, slices;
+	uint64_t sleeps;             /* paced: times simulated time was ahead and waited */
+	uint64_t behind_ns_max;      /* paced: the furthest simulated time fell behind real time */
+	uint64_t host_waits;         /* unpaced: times simulated time stood still for the host */
+	int host_waiting;            /* unpaced: in such a wait now */
 } harness_t;
 
 static volatile sig_atomic_t g_stop;
@@ -287,13 +295,15 @@ static void print_stats(harness_t *h)
 {
 	vs_counters_t *c = &h->vs.counters;
 	fprintf(stdout, "STATS sim_ns=%" PRIu64 " resets=%" PRIu64 " lags=%" PRIu64
+		" sleeps=%" PRIu64 " behind_ns_max=%" PRIu64 " host_waits=%" PRIu64
 		" requests=%" PRIu64 " records=%" PRIu64 " cancelled=%" PRIu64 " discarded=%" PRIu64
 		" waits=%" PRIu64 " wait_ns_max=%" PRIu64 " mpu_samples=%" PRIu64 " mpu_deferred=%" PRIu64
 		" mag_samples=%" PRIu64 " mag_overruns=%" PRIu64 " i2c_transactions=%" PRIu64
 		" i2c_nacks=%" PRIu64 " bad_writes=%" PRIu64 " bytes_to_host=%" PRIu64
 		" bytes_from_host=%" PRIu64 " dropped_detached=%" PRIu64 " dropped_full=%" PRIu64
 		" host_attaches=%" PRIu64 "\n",
-		sim_ns(h), h->resets, h->lags, h->feed.requests, h->feed.records, h->feed.cancelled,
+		sim_ns(h), h->resets, h->lags, h->sleeps, h->behind_ns_max, h->host_waits,
+		h->feed.requests, h->feed.records, h->feed.cancelled,
 		h->feed.discarded, h->feed.waits, h->feed.wait_ns_max, c->mpu_samples, c->mpu_deferred,
 		c->mag_samples, c->mag_overruns, c->transactions, c->nacks, c->bad_writes,
 		h->pty.bytes_to_host, h->pty.bytes_from_host, h->pty.dropped_detached,
@@ -309,7 +319,8 @@ static void usage(FILE *to)
 "  --mcu NAME            MCU (atmega328p)\n"
 "  --freq HZ             clock (16000000)\n"
 "  --link PATH           also make PATH a symlink to the pty slave\n"
-"  --fast                do not pace simulated time to real time\n"
+"  --fast                do not pace simulated time to real time: run as fast as the\n"
+"                        machine, the feeding process and the host allow (lock-step)\n"
 "  --duration-s S        stop after S simulated seconds (default: until stdin closes)\n"
 "  --no-data             constant level readings; stdin carries control messages only\n"
 "  --who-am-i N          MPU WHO_AM_I (0x71; 0x73 for an MPU-9255)\n"
@@ -494,9 +505,52 @@ static void sleep_until_due(harness_t *h, uint64_t ahead_ns)
 	int pfd = pty_link_wait_fd(&h->pty);
 	if (pfd >= 0)
 		fds[n++] = (struct pollfd){.fd = pfd, .events = POLLIN};
-	if (ahead_ns > 5000000ull)
-		ahead_ns = 5000000ull;   /* notice a host opening the port within 5 ms */
+	if (ahead_ns > (uint64_t)HOST_WAIT_NS)
+		ahead_ns = (uint64_t)HOST_WAIT_NS;   /* notice a host opening the port within 5 ms */
 	struct timespec ts = {.tv_sec = 0, .tv_nsec = (long)ahead_ns};
+	ppoll(fds, (nfds_t)n, &ts, NULL);
+}
+
+static uint64_t pace(harness_t *h, uint64_t max_lag_ns)
+{
+	/* Paced: how far simulated time is ahead of real time, 0 when the next slice may run.
+	   Checked before every slice, so a wake-up for input never runs one early. More than
+	   max_lag_ns behind (a stalled machine), resume from now instead of racing to catch up. */
+	if (!h->opt.realtime)
+		return 0;
+	uint64_t t = sim_ns(h);
+	uint64_t wall = mono_ns() - h->anchor_mono_ns;
+	if (t > wall + 100000ull)
+		return t - wall;
+	if (wall > t) {
+		if (wall - t > h->behind_ns_max)
+			h->behind_ns_max = wall - t;
+		if (wall - t > max_lag_ns) {
+			h->anchor_mono_ns = mono_ns() - t;
+			h->lags++;
+			fprintf(stdout, "ANCHOR %" PRIu64 "\n", h->anchor_mono_ns);
+		}
+	}
+	return 0;
+}
+
+static int host_backlogged(const harness_t *h)
+{
+	/* Unpaced, a host that does not keep up holds simulated time back instead of losing
+	   output: the run is then the same at any machine speed. Paced runs keep real-time
+	   behaviour (a host that does not read loses bytes, as behind a USB-serial converter). */
+	return !h->opt.realtime && h->pty.attached && h->pty.out_len > HOST_BACKLOG_MAX;
+}
+
+static void wait_for_host(harness_t *h)
+{
+	/* Until the pty has room, waking early for control messages on stdin. */
+	struct pollfd fds[2];
+	int n = 0;
+	fds[n++] = (struct pollfd){.fd = h->pty.master, .events = POLLOUT};
+	if (h->feed.in_fd >= 0)
+		fds[n++] = (struct pollfd){.fd = h->feed.in_fd, .events = POLLIN};
+	struct timespec ts = {.tv_sec = 0, .tv_nsec = HOST_WAIT_NS};
 	ppoll(fds, (nfds_t)n, &ts, NULL);
 }
 
@@ -517,14 +571,26 @@ static int run(harness_t *h)
 	fflush(stdout);
 
 	while (!g_stop) {
-		uint64_t end = h->avr->cycle + slice_cycles;
 		int state = cpu_Running;
-		while (h->avr->cycle < end && !h->feed.quit) {
-			state = avr_run(h->avr);
-			if (state == cpu_Done || state == cpu_Crashed)
-				break;
+		uint64_t ahead_ns = pace(h, max_lag_ns);
+		if (host_backlogged(h)) {
+			if (!h->host_waiting)
+				h->host_waits++;
+			h->host_waiting = 1;
+			wait_for_host(h);
+		} else if (ahead_ns) {
+			h->sleeps++;
+			sleep_until_due(h, ahead_ns);
+		} else {
+			uint64_t end = h->avr->cycle + slice_cycles;
+			h->host_waiting = 0;
+			while (h->avr->cycle < end && !h->feed.quit) {
+				state = avr_run(h->avr);
+				if (state == cpu_Done || state == cpu_Crashed)
+					break;
+			}
+			h->slices++;
 		}
-		h->slices++;
 		if (state == cpu_Done || state == cpu_Crashed) {
 			fprintf(stderr, "imu_sim: the firmware %s at pc 0x%04x\n",
 				state == cpu_Done ? "stopped (sleep with interrupts off)" : "crashed",
@@ -566,21 +632,9 @@ static int run(harness_t *h)
 			code = 0;
 			break;
 		}
-		uint64_t t = sim_ns(h);
-		if (duration_ns && t >= duration_ns) {
+		if (duration_ns && sim_ns(h) >= duration_ns) {
 			reason = "duration";
 			break;
-		}
-		if (o->realtime) {
-			uint64_t wall = mono_ns() - h->anchor_mono_ns;
-			if (t > wall + 100000ull) {
-				sleep_until_due(h, t - wall);
-			} else if (wall > t + max_lag_ns) {
-				/* A stalled machine: resume from now instead of racing to catch up. */
-				h->anchor_mono_ns = mono_ns() - t;
-				h->lags++;
-				fprintf(stdout, "ANCHOR %" PRIu64 "\n", h->anchor_mono_ns);
-			}
 		}
 	}
 	if (g_stop)
