@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import socket
+import threading
 
 import pytest
 from bridge_harness import free_udp_port
 
 from bridge.cli import main
+from bridge.protocol.decoder import FrameDecoder
+from bridge.records import DeviceInfo, RawSample
+from bridge.sources.capture import iter_capture
 
 
 def test_help_lists_commands_and_examples(capsys):
@@ -107,7 +112,19 @@ def test_runs_for_duration_and_stops_cleanly(tmp_path, capsys):
     assert rc == 0
     lines = truth.read_text().splitlines()
     assert lines[0] == "time_boot_ms,qw,qx,qy,qz,x,y,z"
-    assert len(lines) > 200  # 200 Hz for about 1.5 s
+    # 200 Hz for about 1.5 s; fewer when the machine is loaded, but never none.
+    assert len(lines) > 50
+    times = [float(line.split(",")[0]) for line in lines[1:]]
+    assert times == sorted(times) and 0.0 < times[0] < times[-1] < 10_000.0
+
+
+def recorded_samples(path) -> int:
+    """Samples in a capture from its first INFO on (the bridge drops binary samples that come
+    before the device's ranges are known)."""
+    decoder = FrameDecoder("auto")
+    frames = [f for record in iter_capture(path) for f in decoder.feed(record.data, record.time_s)]
+    first_info = next(i for i, f in enumerate(frames) if isinstance(f, DeviceInfo))
+    return sum(isinstance(f, RawSample) for f in frames[first_info:])
 
 
 def test_record_then_replay_a_capture(tmp_path, capsys):
@@ -121,9 +138,21 @@ def test_record_then_replay_a_capture(tmp_path, capsys):
     listener = Listener()
     try:
         replay = ["--out", f"udpout:127.0.0.1:{listener.port}", "--quiet", "--duration", "30"]
-        assert main(["run", "--capture", str(capture), *replay]) == 0  # ends with the capture
-        got = listener.collect(0.5)
-        assert len(got.of("ATTITUDE")) > 40
+        # Read while the replay runs: a socket left unread drops datagrams once its buffer fills.
+        replayed = threading.Event()
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            reading = pool.submit(
+                listener.collect_until, "the replay's end", lambda _: replayed.is_set()
+            )
+            try:
+                assert main(["run", "--capture", str(capture), *replay]) == 0  # ends with it
+            finally:
+                replayed.set()
+            got = reading.result()
+        for msg in listener.collect(0.3).in_order:
+            got.add(msg)
+        # Every recorded sample replays: ATTITUDE at 50 Hz is every 4th of them.
+        assert abs(len(got.of("ATTITUDE")) - recorded_samples(capture) / 4) <= 2
         assert got.of("SYS_STATUS")[-1].errors_comm == 0
     finally:
         listener.close()

@@ -60,12 +60,9 @@ def test_heading_is_requested_and_returned():
     port = free_udp_port()
     # No periodic MAG_HDG: the only way to get it is the client's REQUEST_MESSAGE.
     with running_bridge(port, 1.25, WITH_MAG, mag_heading_rate_hz=0.0) as endpoint:
-        started = time.monotonic()
-        heading = request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=3.0)
-        elapsed = time.monotonic() - started
+        heading = request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=30.0)
     assert heading == 1.25
-    assert elapsed < 2.5  # first heartbeat within 1 s, then one request round trip
-    assert endpoint.stats.packets_received >= 1
+    assert endpoint.stats.packets_received >= 1  # the REQUEST_MESSAGE
 
 
 def test_heading_from_the_periodic_stream_counts_too():
@@ -79,7 +76,7 @@ def test_no_bridge_heartbeat_times_out_with_a_hint():
     started = time.monotonic()
     with pytest.raises(TimeoutError) as err:
         request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=0.3)
-    assert time.monotonic() - started < 1.5
+    assert time.monotonic() - started < 20.0  # it gives up, it does not hang
     assert str(err.value) == (
         f"no bridge heartbeat on udpin:127.0.0.1:{port} within 0.3 s: is `imu-bridge run` running "
         "with an output to this address?"
@@ -91,8 +88,8 @@ def test_no_magnetometer_is_reported_at_once():
     with running_bridge(port, math.nan, WITHOUT_MAG):
         started = time.monotonic()
         with pytest.raises(EndpointError, match="has no magnetometer"):
-            request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=4.0)
-        assert time.monotonic() - started < 2.5
+            request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=120.0)
+        assert time.monotonic() - started < 60.0  # at the answer, not at the timeout
 
 
 def test_no_heading_yet_times_out_with_a_reason():

@@ -140,6 +140,7 @@ def test_reopen_after_close(peers, clock):
 def test_default_clock_counts_from_construction():
     peer = Peer()
     try:
+        before = time.monotonic()
         endpoint = MavlinkEndpoint(
             EndpointSettings(outputs=(peer.bridge_output,), heartbeat_rate_hz=0)
         )
@@ -147,8 +148,9 @@ def test_default_clock_counts_from_construction():
         endpoint.publish(make_sample(0.0), make_estimate(0.0, mag_heading_rad=1.0))
         time.sleep(0.2)
         endpoint.tick()
+        most_ms = (time.monotonic() - before) * 1000.0
         heading = peer.wait_type("NAMED_VALUE_FLOAT")
-        assert 200 <= heading.time_boot_ms < 1500
+        assert 200 <= heading.time_boot_ms <= most_ms + 1
     finally:
         endpoint.close()
         peer.close()
