@@ -19,8 +19,8 @@ from bridge.clock import BridgeClock
 from bridge.mavlink import mavutil
 from bridge.mavlink.endpoint import EndpointSettings
 from bridge.pipeline import Pipeline, PipelineSettings
-from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
-from bridge.sources.serial_port import SerialSettings, SerialSource
+from bridge.sim.arduino import SimulatedArduino
+from bridge.source_factory import SourceSettings, open_source
 
 TIMEOUT_S = 30.0
 """Bound on any wait for the bridge, in wall-clock seconds: far longer than a loaded machine
@@ -139,14 +139,19 @@ def simulated_bridge(
     tmp_path: Path, scenario: str = "still", fmt: str = "binary", extra_outputs: tuple = ()
 ) -> tuple[SimulatedArduino, Listener, RunningBridge]:
     clock = BridgeClock()
-    link = tmp_path / "imu-sim"
-    sim = SimulatedArduino(
-        SimArduinoSettings(scenario=scenario, fmt=fmt, link_path=str(link)), clock=clock
+    opened = open_source(
+        SourceSettings(
+            sim="python",
+            sim_scenario=scenario,
+            sim_format=fmt,
+            sim_link_path=str(tmp_path / "imu-sim"),
+        ),
+        clock,
     )
-    sim.start()
+    sim = opened.simulator
+    assert isinstance(sim, SimulatedArduino)
     listener = Listener()
     outputs = (f"udpout:127.0.0.1:{listener.port}", *extra_outputs)
     settings = PipelineSettings(endpoint=EndpointSettings(outputs=outputs))
-    source = SerialSource(SerialSettings(port=str(link)))
-    bridge = RunningBridge(Pipeline(source, settings, clock=clock)).start()
+    bridge = RunningBridge(Pipeline(opened.source, settings, clock=clock)).start()
     return sim, listener, bridge
