@@ -55,11 +55,12 @@ from pathlib import Path
 from bridge.calibration.model import CalibrationSet, Calibrator
 from bridge.fusion import DEFAULT_ESTIMATOR, create_estimator, estimator_names
 from bridge.mavlink.endpoint import EndpointSettings, MavlinkEndpoint
-from bridge.pipeline import Pipeline, PipelineSettings
+from bridge.pipeline import Pipeline
 from bridge.protocol.binary import encode_info, encode_sample
 from bridge.protocol.decoder import FrameDecoder
 from bridge.protocol.text import format_sample
 from bridge.records import DeviceInfo, Estimate, ImuSample, RawSample
+from bridge.settings import PipelineSettings
 from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
 from bridge.source_factory import SourceSettings, open_source
 from bridge.sources.capture import MAGIC, iter_capture

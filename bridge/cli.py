@@ -294,9 +294,12 @@ def _source_settings(args: argparse.Namespace) -> SourceSettings:
 def cmd_run(args: argparse.Namespace) -> int:
     from bridge.calibration.store import CalibrationFileError, load
     from bridge.clock import BridgeClock
+    from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS
+    from bridge.fusion.report2015 import DEFAULT_REPORT2015_SETTINGS
     from bridge.mavlink.endpoint import EndpointError, EndpointSettings
-    from bridge.pipeline import Pipeline, PipelineSettings
+    from bridge.pipeline import Pipeline
     from bridge.rotations import rotation_matrix
+    from bridge.settings import PipelineSettings
     from bridge.source_factory import open_source
     from bridge.sources.base import SourceError
     from bridge.units import UnitsSettings
@@ -314,11 +317,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
+    declination_rad = math.radians(args.declination)
     settings = PipelineSettings(
         fmt=args.format,
         estimator=args.estimator,
-        estimator_settings=(
-            (("declination_rad", math.radians(args.declination)),) if args.declination else ()
+        ekf=dataclasses.replace(DEFAULT_EKF_SETTINGS, declination_rad=declination_rad),
+        report2015=dataclasses.replace(
+            DEFAULT_REPORT2015_SETTINGS, declination_rad=declination_rad
         ),
         units=UnitsSettings(board_orientation=args.board_orientation),
         endpoint=EndpointSettings(

@@ -14,15 +14,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from bridge import mpu9250
-from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet, Calibrator
+from bridge.calibration.model import Calibrator
 from bridge.clock import BridgeClock
-from bridge.fusion.interface import DEFAULT_ESTIMATOR, Estimator, create_estimator
-from bridge.mavlink.endpoint import (
-    DEFAULT_ENDPOINT_SETTINGS,
-    EndpointSettings,
-    MavlinkEndpoint,
-    ResetEstimator,
-)
+from bridge.fusion.interface import Estimator, create_estimator
+from bridge.mavlink.endpoint import MavlinkEndpoint, ResetEstimator
 from bridge.protocol.binary import encode_command
 from bridge.protocol.decoder import FrameDecoder
 from bridge.records import (
@@ -34,9 +29,10 @@ from bridge.records import (
     LinkHealth,
     RawSample,
 )
+from bridge.settings import DEFAULT_PIPELINE_SETTINGS, PipelineSettings
 from bridge.sources.base import ByteSource
-from bridge.timebase import DEFAULT_TIMEBASE_SETTINGS, Timebase, TimebaseSettings
-from bridge.units import DEFAULT_UNITS_SETTINGS, UnitConverter, UnitsSettings
+from bridge.timebase import Timebase
+from bridge.units import UnitConverter
 
 log = logging.getLogger(__name__)
 
@@ -44,34 +40,6 @@ MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
 _MODELS = {mpu9250.WHO_AM_I_MPU9250: "MPU-9250", mpu9250.WHO_AM_I_MPU9255: "MPU-9255"}
 """The sensors the firmware supports, by WHO_AM_I."""
-
-
-@dataclass(frozen=True)
-class PipelineSettings:
-    fmt: str = "auto"
-    """Wire format: "auto" (detect), "binary" or "text"."""
-    estimator: str = DEFAULT_ESTIMATOR
-    estimator_settings: tuple[tuple[str, object], ...] = ()
-    """Overrides of the estimator's settings fields, as (name, value) pairs."""
-    units: UnitsSettings = DEFAULT_UNITS_SETTINGS
-    timebase: TimebaseSettings = DEFAULT_TIMEBASE_SETTINGS
-    endpoint: EndpointSettings = DEFAULT_ENDPOINT_SETTINGS
-    calibration: CalibrationSet = IDENTITY_CALIBRATION
-    link_timeout_s: float = 0.5
-    """No sample for this long: the sensors are reported unhealthy."""
-    mag_timeout_s: float = 0.5
-    """No fresh magnetometer reading for this long: the compass is reported unhealthy."""
-    info_retry_s: float = 0.5
-    """How often INFO is requested again while the device has not sent it."""
-    info_wait_s: float = 2.0
-    """Binary samples before INFO are held back this long; then the text-format ranges are
-    assumed (with a warning) so that a firmware which never answers still gives data."""
-    health_interval_s: float = 1.0
-    """How often link health (and the drop rate over the interval) is handed to the endpoint."""
-    read_timeout_s: float = 0.01
-
-
-DEFAULT_PIPELINE_SETTINGS = PipelineSettings()
 
 
 @dataclass
@@ -104,7 +72,7 @@ class Pipeline:
         self.units = UnitConverter(settings.units)
         self.calibrator = Calibrator(settings.calibration)
         self.estimator: Estimator = create_estimator(
-            settings.estimator, rate_hz=200.0, **dict(settings.estimator_settings)
+            settings.estimator, rate_hz=200.0, settings=settings.estimator_settings
         )
         self.endpoint = endpoint or MavlinkEndpoint(settings.endpoint, clock=self.clock)
         self.stats = PipelineStats()

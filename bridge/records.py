@@ -215,3 +215,120 @@ class LinkHealth:
     ahrs_healthy: bool = False
     errors_comm: int = 0
     drop_rate_comm: int = 0
+
+
+class CalibrationKind(enum.Enum):
+    """The calibrations the bridge runs (``bridge.calibration``), as ground stations start them."""
+
+    GYRO = "gyro"
+    """Gyro bias over a still window (MAV_CMD_PREFLIGHT_CALIBRATION param1 = 1)."""
+    ACCEL = "accel"
+    """Six-position accelerometer calibration: offsets, scales, misalignment (param5 = 1)."""
+    LEVEL = "level"
+    """Level trim: the roll and pitch the device reads when the vehicle is level (param5 = 2)."""
+    SIMPLE_ACCEL = "simple-accel"
+    """Accelerometer offsets from one still, level position (param5 = 4)."""
+    COMPASS = "compass"
+    """Magnetometer ellipsoid fit while the device is turned through all orientations
+    (MAV_CMD_DO_START_MAG_CAL, or param2 = 1)."""
+    COMPASS_MINMAX = "compass-minmax"
+    """The 2015 report's magnetometer min/max method (offsets and per-axis scales)."""
+    GYRO_SCALE = "gyro-scale"
+    """Gyro scale factors from a known number of full turns about each axis."""
+
+
+class AccelPosition(enum.IntEnum):
+    """ACCELCAL_VEHICLE_POS (MAV_CMD_ACCELCAL_VEHICLE_POS param1), ArduPilot's numbering."""
+
+    LEVEL = 1
+    LEFT = 2
+    RIGHT = 3
+    NOSEDOWN = 4
+    NOSEUP = 5
+    BACK = 6
+    SUCCESS = 16777215
+    FAILED = 16777216
+
+
+class CalibrationState(enum.Enum):
+    """Where a calibration session is."""
+
+    WAITING = "waiting"
+    """Waiting for the person: to put the device in ``position`` and confirm, or to start
+    turning it (compass)."""
+    COLLECTING = "collecting"
+    """Taking samples (the device must do what the last prompt asked)."""
+    SUCCESS = "success"
+    """Done; ``result`` holds the new calibration set (applied unless it awaits acceptance)."""
+    FAILED = "failed"
+    """Done without a result; ``message`` says why."""
+    CANCELLED = "cancelled"
+
+
+class CalibrationFailure(enum.Enum):
+    """Why a calibration failed, where the protocol tells reasons apart (MAG_CAL_REPORT's
+    cal_status: BAD_RADIUS, BAD_ORIENTATION, FAILED)."""
+
+    NONE = "none"
+    MOVED = "moved"
+    """The device moved while it had to be still."""
+    POSITION = "position"
+    """The device was not in the orientation asked for."""
+    FIT = "fit"
+    """The fit did not converge or its residual (fitness) is too large."""
+    RADIUS = "radius"
+    """The fitted field strength is implausible for the Earth (a magnet nearby)."""
+    ORIENTATION = "orientation"
+    """The result implies a board orientation other than the configured one."""
+    TIMEOUT = "timeout"
+    """The person did not finish in time (too little coverage, no confirmation)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CompassFit:
+    """The result of a magnetometer fit, as MAG_CAL_REPORT carries it.
+
+    ``fitness`` is the RMS residual in milligauss; offsets in milligauss as ArduPilot reports
+    them (the body-frame field is ``S @ (m + ofs)``); ``diag``/``offdiag`` the symmetric soft-iron
+    matrix S; ``field_mgauss`` the fitted field strength.
+    """
+
+    fitness_mgauss: float
+    offsets_mgauss: tuple[float, float, float]
+    diag: tuple[float, float, float]
+    offdiag: tuple[float, float, float]
+    field_mgauss: float
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationProgress:
+    """One report of a running (or finished) calibration session, for the MAVLink endpoint and
+    the log.
+
+    ``message`` is what a person should read now (ArduPilot's wording where ground stations
+    expect it, e.g. "Place vehicle on its LEFT side and press any key."); ``position`` the
+    accelerometer position asked for or being collected; ``completion_pct`` 0..100;
+    ``completion_mask`` the 80 sphere sections covered so far (compass; 10 bytes, bit i of byte
+    i // 8 for section i); ``result`` the complete new calibration set on SUCCESS; ``fit`` the
+    compass fit; ``awaiting_accept`` a compass result that is applied only once accepted.
+    """
+
+    kind: CalibrationKind
+    state: CalibrationState
+    message: str = ""
+    position: AccelPosition | None = None
+    completion_pct: float = 0.0
+    completion_mask: bytes = bytes(10)
+    result: object | None = None
+    """A ``bridge.calibration.model.CalibrationSet`` (typed loosely: records import no stage)."""
+    fit: CompassFit | None = None
+    awaiting_accept: bool = False
+    failure: CalibrationFailure = CalibrationFailure.NONE
+
+    @property
+    def finished(self) -> bool:
+        return self.state in (
+            CalibrationState.SUCCESS,
+            CalibrationState.FAILED,
+            CalibrationState.CANCELLED,
+        )

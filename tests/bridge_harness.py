@@ -18,7 +18,8 @@ from pathlib import Path
 from bridge.clock import BridgeClock
 from bridge.mavlink import mavutil
 from bridge.mavlink.endpoint import EndpointSettings
-from bridge.pipeline import Pipeline, PipelineSettings
+from bridge.pipeline import Pipeline
+from bridge.settings import PipelineSettings
 from bridge.sim.arduino import SimulatedArduino
 from bridge.source_factory import SourceSettings, open_source
 

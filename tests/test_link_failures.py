@@ -17,9 +17,10 @@ from bridge_harness import TIMEOUT_S, Listener, Received, RunningBridge, simulat
 
 from bridge.clock import BridgeClock
 from bridge.mavlink.endpoint import EndpointSettings
-from bridge.pipeline import Pipeline, PipelineSettings
+from bridge.pipeline import Pipeline
 from bridge.protocol.binary import encode_info, encode_sample
 from bridge.records import DeviceInfo, MagStatus, RawSample
+from bridge.settings import PipelineSettings
 from bridge.sources.serial_port import SerialSettings, SerialSource
 
 SENSORS = 0x1 | 0x2 | 0x4

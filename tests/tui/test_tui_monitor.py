@@ -81,6 +81,9 @@ def test_monitor_shows_what_the_bridge_publishes():
                         "HIGHRES_IMU" in screen.query_one(ImuReadout).border_subtitle
                         and "MAG_HDG" in screen.query_one(AttitudePanel).text
                         and "SYS_STATUS" in screen.query_one(HealthReadout).border_subtitle
+                        # Each panel refreshes on its own; the link one names the vehicle once
+                        # its first HEARTBEAT is in.
+                        and "system 1, component 1" in screen.query_one(LinkReadout).text
                     ),
                 )
                 link = screen.query_one(LinkReadout).text
