@@ -38,6 +38,12 @@ log = logging.getLogger(__name__)
 
 MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
+NOMINAL_RATE_HZ = 200.0
+"""The rate the estimator is built for until the device's is known (the firmware's default)."""
+TEXT_RATE_CHECK_SAMPLES = 200
+"""Text format: how often (in samples) the measured rate is compared with the estimator's."""
+TEXT_RATE_TOLERANCE = 0.05
+"""Text format: relative departure of the measured rate that rebuilds the estimator."""
 _MODELS = {mpu9250.WHO_AM_I_MPU9250: "MPU-9250", mpu9250.WHO_AM_I_MPU9255: "MPU-9255"}
 """The sensors the firmware supports, by WHO_AM_I."""
 
@@ -71,8 +77,11 @@ class Pipeline:
         self.timebase = Timebase(settings.timebase)
         self.units = UnitConverter(settings.units)
         self.calibrator = Calibrator(settings.calibration)
+        self.estimator_rate_hz = NOMINAL_RATE_HZ
+        """The sample rate the estimator is built for: the device's, once known."""
+        self._measured_rate_hz = math.nan
         self.estimator: Estimator = create_estimator(
-            settings.estimator, rate_hz=200.0, settings=settings.estimator_settings
+            settings.estimator, rate_hz=self.estimator_rate_hz, settings=settings.estimator_settings
         )
         self.endpoint = endpoint or MavlinkEndpoint(settings.endpoint, clock=self.clock)
         self.stats = PipelineStats()
@@ -168,6 +177,8 @@ class Pipeline:
         if sample.mag_ut is not None:
             self._last_mag_s = raw.arrival_s
             self.stats.mag_samples += 1
+        if raw.time_us is None and self.stats.samples % TEXT_RATE_CHECK_SAMPLES == 0:
+            self._follow_measured_rate()
         self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
         estimate = self.estimator.estimate(time_s)
         self.last_estimate = estimate
@@ -181,6 +192,7 @@ class Pipeline:
         self.units.set_device_info(info)
         self.timebase.set_nominal_rate(info.rate_hz)
         self.endpoint.set_sample_rate(info.rate_hz)
+        self.set_estimator_rate(float(info.rate_hz))
         model = _MODELS.get(info.who_am_i, f"0x{info.who_am_i:02X}")
         # Short enough for one STATUSTEXT (50 characters).
         text = (
@@ -200,6 +212,31 @@ class Pipeline:
                 f"unexpected AK8963 WIA 0x{info.ak8963_wia:02X} "
                 f"(expected 0x{mpu9250.AK8963_WIA:02X}): is this an MPU-9250?"
             )
+
+    def set_estimator_rate(self, rate_hz: float) -> None:
+        """Rebuild the estimator for ``rate_hz`` (Hz), carrying its state over, so attitude,
+        bias and position survive a device that changes its rate."""
+        if not rate_hz > 0 or rate_hz == self.estimator_rate_hz:
+            return
+        state = self.estimator.get_state()
+        estimator = create_estimator(
+            self.settings.estimator, rate_hz=rate_hz, settings=self.settings.estimator_settings
+        )
+        estimator.set_state(state)
+        self.estimator, self.estimator_rate_hz = estimator, rate_hz
+        log.info("estimator %s at %.6g Hz", self.settings.estimator, rate_hz)
+
+    def _follow_measured_rate(self) -> None:
+        """Text frames carry no rate: follow the rate measured from arrivals once it departs
+        from the estimator's by more than ``TEXT_RATE_TOLERANCE`` and has settled (two checks in
+        a row agree within 1 %), rounded to 1 Hz, so jitter does not rebuild it again and
+        again."""
+        measured_hz = 1.0 / self.timebase.nominal_dt_s
+        previous_hz, self._measured_rate_hz = self._measured_rate_hz, measured_hz
+        settled = abs(measured_hz - previous_hz) <= 0.01 * measured_hz
+        off = abs(measured_hz - self.estimator_rate_hz) > TEXT_RATE_TOLERANCE * measured_hz
+        if settled and off:
+            self.set_estimator_rate(float(round(measured_hz)))
 
     def reset_estimator(self) -> None:
         """The report's ``reset``: restart the estimator, zero position and initial heading."""
