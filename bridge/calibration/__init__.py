@@ -1,4 +1,5 @@
-"""Calibration: the calibration set, its application, and its file."""
+"""Calibration: the calibration set and its application, its file, and the routines and
+sessions that measure it (``bridge.calibration.sessions``)."""
 
 from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet, Calibrator
 

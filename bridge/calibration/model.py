@@ -17,6 +17,7 @@ The identity set changes nothing, so an uncalibrated device passes through unalt
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +78,9 @@ class CalibrationSet:
         return ry @ rx
 
 
-def symmetric(diag: Vec3, offdiag: Vec3) -> np.ndarray:
+def symmetric(
+    diag: Sequence[float] | np.ndarray, offdiag: Sequence[float] | np.ndarray
+) -> np.ndarray:
     """The symmetric 3x3 matrix with ``diag`` on the diagonal and (xy, xz, yz) = ``offdiag``."""
     d, o = diag, offdiag
     return np.array([[d[0], o[0], o[1]], [o[0], d[1], o[2]], [o[1], o[2], d[2]]])

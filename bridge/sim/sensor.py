@@ -7,7 +7,8 @@ The chain is the one the units stage inverts (see bridge/mpu9250.py), step by st
 2. Gyro: ``(1 + scale) * omega_imu + bias(t, T) + noise`` in rad/s, then
    ``counts = round(deg/s * gyro_lsb_per_dps(fs))``. The bias is the configured bias at the start
    temperature, plus a random walk, plus the temperature coefficient times the warm-up.
-3. Accel: ``(1 + scale) * f_imu + offset + noise`` in m/s^2, then
+3. Accel: ``(diag(1 + scale) + C) @ f_imu + offset + noise`` in m/s^2 (``C`` the symmetric
+   cross-axis matrix of ``accel_cross_axis``, zero by default), then
    ``counts = round(f / 9.80665 * accel_lsb_per_g(fs))``.
 4. Gyro and accel counts saturate at int16 (-32768..32767), like the real registers.
 5. Mag: the field in body axes (``R_body_to_ned.T @ field_ned``), to IMU axes, soft and hard iron
@@ -62,6 +63,12 @@ class SensorErrors:
     accel_scale_error: Vector3 = (0.0, 0.0, 0.0)
     """Fractional sensitivity error per axis: reads (1 + e) times the true specific force."""
     accel_noise_density_mps2_per_sqrt_hz: float = 0.0
+    accel_cross_axis: Vector3 = (0.0, 0.0, 0.0)
+    """Cross-axis sensitivity (misalignment) as the symmetric off-diagonal terms (xy, xz, yz) of
+    the accelerometer's gain matrix: axis x reads ``xy`` times the specific force along y, and y
+    reads ``xy`` times the force along x (the MPU-9250 spec allows +/-2 %). Only the symmetric
+    part: an antisymmetric part is a small rotation of the whole sensor, which no accelerometer
+    calibration can tell from a mounting error (the level trim takes it)."""
     mag_hard_iron_ut: Vector3 = (0.0, 0.0, 0.0)
     """Field added by magnetised parts near the sensor, uT, in IMU (accel/gyro) axes."""
     mag_soft_iron: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
@@ -82,6 +89,7 @@ class SensorErrors:
             "gyro_bias_temp_coeff_rads_per_degc",
             "accel_offset_mps2",
             "accel_scale_error",
+            "accel_cross_axis",
             "mag_hard_iron_ut",
         ):
             value = getattr(self, name)
@@ -222,9 +230,11 @@ class Mpu9250Model:
         self._gyro_gain = _as_matrix3(
             gyro_counts_per_rads * (np.diag(1.0 + np.array(e.gyro_scale_error)) @ to_imu)
         )
-        self._accel_gain = _as_matrix3(
-            accel_counts_per_mps2 * (np.diag(1.0 + np.array(e.accel_scale_error)) @ to_imu)
-        )
+        accel_response = np.diag(1.0 + np.array(e.accel_scale_error))
+        if any(e.accel_cross_axis):  # only then: the default device stays bit-identical
+            xy, xz, yz = e.accel_cross_axis
+            accel_response = accel_response + np.array([[0, xy, xz], [xy, 0, yz], [xz, yz, 0]])
+        self._accel_gain = _as_matrix3(accel_counts_per_mps2 * (accel_response @ to_imu))
         self._accel_offset_counts = tuple(
             (accel_counts_per_mps2 * np.array(e.accel_offset_mps2)).tolist()
         )
