@@ -20,8 +20,14 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil: MAVLink 2 f
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-DIALECT = "common"
-"""The dialect the bridge speaks; every connection is opened with it."""
+DIALECT = "all"
+"""The dialect the bridge speaks; every connection is opened with it. The calibration protocol
+the bridge speaks is ArduPilot's, whose MAG_CAL_PROGRESS, MAV_CMD_DO_*_MAG_CAL and
+MAV_CMD_ACCELCAL_VEHICLE_POS are in ardupilotmega.xml, not common.xml. all.xml includes both
+(and every other dialect, without conflicts); QGroundControl is built with it and pymavlink's
+mavutil loads it on import, so it costs no extra module (a second large dialect module makes
+the garbage collector's full passes, and so publish, measurably slower). Common messages are
+encoded the same in every dialect."""
 
 DEFAULT_SERIAL_BAUD = 115200
 """Baud rate for a serial output given without ``,BAUD``."""
@@ -140,7 +146,7 @@ def _check_udp_port_free(spec: ConnectionSpec) -> None:
 
 
 def open_connection(url: str, system_id: int, component_id: int) -> Any:
-    """Open one pymavlink connection speaking MAVLink 2 ``common``; raises ``EndpointError``.
+    """Open one pymavlink connection speaking MAVLink 2 (``DIALECT``); raises ``EndpointError``.
 
     Returns the pymavlink ``mavfile``. ``system_id``/``component_id`` are our own identity.
     """

@@ -22,17 +22,13 @@ Like the real board:
 
 Timing: the board's clock (the ``time_us`` it sends) starts at 0 at each boot. With
 ``realtime=True`` (the default: a demo a person or a ground station watches) a sample with device
-time ``t`` is due at ``boot + t`` on ``clock``; the thread sleeps until each due time, so errors
-do not accumulate. A thread that falls behind (a loaded machine) catches up by sending what is
-due at once, so no sample is skipped and the device clock stays on real time; only past
-``_MAX_LAG_S`` behind (a stalled or suspended machine) does it give up, resume pacing from the
-current time and count a stall. ``truth_sink(t_wall, truth)`` is called from the simulator thread
-for every generated sample with ``t_wall = boot + t``: the sample's data-ready instant on the
-device's own clock, mapped to ``clock`` at boot. It never jumps (not at a stall either), so the
-truth stays on the timeline the bridge maps the device's timestamps onto; paced, it is never
-later than the moment the sample can reach a host. With ``realtime=False`` the board runs in
-lock-step with the host: samples are produced as fast as the host consumes them (never dropped),
-and ``t_wall`` runs on the same ``boot + t`` timeline (it then runs ahead of the clock).
+time ``t`` is due at ``boot + t`` on ``clock``. A thread that falls behind (a loaded machine)
+sends what is due at once, so no sample is skipped; only past ``_MAX_LAG_S`` behind (a stalled
+machine) does it resume pacing from now and count a stall. ``truth_sink(t_wall, truth)`` gets
+every sample with ``t_wall = boot + t``, the data-ready instant on the device's own clock: it
+never jumps, so the truth stays on the timeline the bridge maps the device's timestamps onto.
+With ``realtime=False`` the board runs in lock-step with the host: samples are produced as fast
+as the host consumes them (never dropped), ``t_wall`` on the same timeline (ahead of the clock).
 """
 
 from __future__ import annotations
@@ -138,7 +134,10 @@ class SimulatedArduino:
         settings: SimArduinoSettings = DEFAULT_SIM_ARDUINO,
         truth_sink: Callable[[float, TruthState], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        scenario: Scenario | None = None,
     ) -> None:
+        """``scenario``: the motion to simulate, when not the named ``settings.scenario`` (e.g.
+        a ``bridge.sim.poses.ControllableMotion`` the simulated operator moves)."""
         if settings.fmt not in FORMATS:
             raise ValueError(
                 f"simulator format {settings.fmt!r} unknown; expected one of {FORMATS}"
@@ -152,7 +151,9 @@ class SimulatedArduino:
         self._settings = settings
         self._truth_sink = truth_sink
         self._clock = clock
-        self._scenario: Scenario = create_scenario(settings.scenario, settings.seed)
+        self._scenario: Scenario = (
+            scenario if scenario is not None else create_scenario(settings.scenario, settings.seed)
+        )
         self._counters = SimArduinoStats()
         self._pty: PtyDevice | None = None
         self._slave_name = ""

@@ -131,8 +131,11 @@ class FirmwareSim:
         settings: FirmwareSimSettings = DEFAULT_FIRMWARE_SIM,
         truth_sink: Callable[[float, TruthState], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        scenario: Scenario | None = None,
     ) -> None:
+        """``scenario``: the motion to simulate, when not the named ``settings.scenario``."""
         self._settings = settings
+        self._scenario = scenario
         self._truth_sink = truth_sink
         self._clock = clock
         self._history: collections.deque[FedSample] = collections.deque(maxlen=settings.history)
@@ -183,7 +186,8 @@ class FirmwareSim:
         model = Mpu9250Model(
             errors=s.errors, info=info, board_orientation=s.board_orientation, seed=s.seed
         )
-        self._provider = ModelProvider(create_scenario(s.scenario, s.seed), model)
+        scenario = self._scenario or create_scenario(s.scenario, s.seed)
+        self._provider = ModelProvider(scenario, model)
         self._harness = HarnessProcess(
             HarnessSettings(
                 harness=str(harness),

@@ -13,6 +13,8 @@ gives the same truth.
 - ``smr-straight``: the report's out-and-back drive: 5 s still, drive 5 m, stop, turn 180 deg
   left, stop, drive 5 m back, 5 s still at the start point, then turn 180 deg right to face the
   start heading again (so the next repetition is the same drive); period 58.3 s.
+- ``handheld`` (``bridge.sim.handheld``): lies on a table, is picked up, carried, turned about
+  and put down on another table, with rests, repeating; a motion whose position an IMU can hold.
 
 The ground-robot courses start at the origin heading 20 deg (east of north), on a level floor with
 a tiny deterministic pitch/roll vibration while moving (at most 0.1 deg; none when stopped).
@@ -30,6 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from bridge import quaternion as qm
+from bridge.sim.handheld import HandheldScenario
 from bridge.sim.motion import SCurve, TruthState, truth_from_euler
 
 
@@ -402,12 +405,14 @@ SCENARIOS: dict[str, str] = {
         "ground robot drives 5 m, turns around left, drives back, turns to the start heading, "
         "repeats (2015 report's test)"
     ),
+    "handheld": HandheldScenario.description,
 }
 """Scenario name -> one-line description (for --help)."""
 
 
 def create_scenario(name: str, seed: int = 0) -> Scenario:
-    """Build a scenario by name; ``seed`` picks the tumble and the robots' vibration phases."""
+    """Build a scenario by name; ``seed`` picks the tumble, the robots' vibration phases and the
+    handheld plan."""
     if name == "still":
         return StillScenario()
     if name == "tumble":
@@ -416,4 +421,6 @@ def create_scenario(name: str, seed: int = 0) -> Scenario:
         return smr_square(seed)
     if name == "smr-straight":
         return smr_straight(seed)
+    if name == "handheld":
+        return HandheldScenario(seed)
     raise ValueError(f"unknown scenario {name!r}; expected one of {', '.join(SCENARIOS)}")
