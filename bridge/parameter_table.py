@@ -31,7 +31,13 @@ class ParameterSpec:
     QGroundControl's metadata writes it, e.g. "rad/s", "m/s/s", "Hz", "" for none), inclusive
     ``minimum``/``maximum``, ``default``, a one-line ``description`` and optional ``values``
     (an INT32 enumeration: value -> label). ``group`` sorts parameters in a ground station's
-    list (e.g. "Calibration", "EKF", "Streams")."""
+    list (e.g. "Calibration", "EKF", "Streams").
+
+    ``long_description`` is the full text a ground station shows on request (QGroundControl's
+    ``longDesc``), ``decimal_places`` how many decimals it displays (None: it decides), and
+    ``refused`` says why particular numbers of an enumeration are not among its ``values``
+    (e.g. an ArduPilot rotation the bridge does not implement), so that the refusal names the
+    reason instead of listing every allowed value."""
 
     name: str
     type: ParamType
@@ -42,6 +48,9 @@ class ParameterSpec:
     unit: str = ""
     group: str = ""
     values: Mapping[int, str] = field(default_factory=dict)
+    long_description: str = ""
+    decimal_places: int | None = None
+    refused: Mapping[int, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not (0 < len(self.name) <= PARAM_ID_MAX_LEN and self.name.isascii()):
@@ -51,6 +60,10 @@ class ParameterSpec:
                 f"parameter {self.name}: default {self.default} outside "
                 f"[{self.minimum}, {self.maximum}]"
             )
+        if not (math.isfinite(self.minimum) and math.isfinite(self.maximum)):
+            raise ValueError(f"parameter {self.name}: its range must be finite")
+        if self.decimal_places is not None and self.decimal_places < 0:
+            raise ValueError(f"parameter {self.name}: decimal_places must be >= 0")
 
     def check(self, value: float) -> str | None:
         """Why ``value`` cannot be written to this parameter, or None when it can."""
@@ -64,8 +77,24 @@ class ParameterSpec:
             unit = f" {self.unit}" if self.unit else ""
             return f"{self.name} must be in {self.minimum:g}..{self.maximum:g}{unit}, got {value:g}"
         if self.values and int(value) not in self.values:
-            return f"{self.name} must be one of {', '.join(str(v) for v in self.values)}"
+            why = self.refused.get(int(value))
+            if why:
+                return f"{self.name} {int(value)} is not supported: {why}"
+            return f"{self.name} must be one of {_compact(self.values)}, got {int(value)}"
         return None
+
+
+def _compact(numbers: Iterable[int]) -> str:
+    """Whole numbers as short runs: 0..37, 39..43 (a STATUSTEXT has room for 50 characters)."""
+    runs: list[list[int]] = []
+    for n in sorted(numbers):
+        if runs and n == runs[-1][1] + 1:
+            runs[-1][1] = n
+        else:
+            runs.append([n, n])
+    return ", ".join(
+        str(a) if a == b else f"{a}, {b}" if b == a + 1 else f"{a}..{b}" for a, b in runs
+    )
 
 
 class ParameterTable:

@@ -7,6 +7,7 @@ endpoint's requests (estimator reset) back to the estimator.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -15,9 +16,11 @@ from dataclasses import dataclass
 
 from bridge import mpu9250
 from bridge.calibration.model import Calibrator
+from bridge.calibration.store import CalibrationHistory
 from bridge.clock import BridgeClock
 from bridge.fusion.interface import Estimator, create_estimator
-from bridge.mavlink.endpoint import MavlinkEndpoint, ResetEstimator
+from bridge.mavlink.endpoint import MavlinkEndpoint
+from bridge.pipeline_control import ControlPlane
 from bridge.protocol.binary import encode_command
 from bridge.protocol.decoder import FrameDecoder
 from bridge.records import (
@@ -30,6 +33,7 @@ from bridge.records import (
     RawSample,
 )
 from bridge.settings import DEFAULT_PIPELINE_SETTINGS, PipelineSettings
+from bridge.settings_store import SettingsStore
 from bridge.sources.base import ByteSource
 from bridge.timebase import Timebase
 from bridge.units import UnitConverter
@@ -69,7 +73,10 @@ class Pipeline:
         settings: PipelineSettings = DEFAULT_PIPELINE_SETTINGS,
         clock: Callable[[], float] | None = None,
         endpoint: MavlinkEndpoint | None = None,
+        store: SettingsStore | None = None,
     ) -> None:
+        """``store`` keeps parameter writes and calibrations between runs (config and
+        calibration files); None keeps them in memory for this run."""
         self.settings = settings
         self.clock = clock if clock is not None else BridgeClock()
         self.source = source
@@ -84,6 +91,12 @@ class Pipeline:
             settings.estimator, rate_hz=self.estimator_rate_hz, settings=settings.estimator_settings
         )
         self.endpoint = endpoint or MavlinkEndpoint(settings.endpoint, clock=self.clock)
+        if store is None:
+            history = CalibrationHistory.fresh()
+            if not settings.calibration.is_identity():
+                history = history.applied(settings.calibration, "initial")
+            store = SettingsStore.in_memory(settings, history)
+        self.control = ControlPlane(self, store)
         self.stats = PipelineStats()
         self.info: DeviceInfo | None = None
         self.last_estimate: Estimate | None = None
@@ -102,6 +115,7 @@ class Pipeline:
     def open(self) -> None:
         """Open the endpoint and the source; errors propagate with their clear messages."""
         self.endpoint.open()
+        self.control.publish_parameters()
         self.source.open()
         self.stats.started_s = self.clock()
         self._request_info(force=True)
@@ -131,8 +145,7 @@ class Pipeline:
         for event in self.source.drain_events():
             self._on_source_event(event.kind, event.message)
         for request in self.endpoint.poll():
-            if isinstance(request, ResetEstimator):
-                self.reset_estimator()
+            self.control.handle(request)
         if self.info is None and self.source.connected:
             self._request_info()
         if now - self._last_health_s >= self.settings.health_interval_s:
@@ -170,9 +183,13 @@ class Pipeline:
                 return
             if not self._warned_no_info:
                 self._warned_no_info = True
-                self._warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
+                self.warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
         time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s)
         sample = self.units.convert(raw, time_s, dt_s)
+        if self.control.calibrating:
+            # The session sees the sample before the calibration in force (apply() replaces
+            # the arrays of ``sample``; this copy keeps the originals).
+            self.control.feed(dataclasses.replace(sample))
         sample = self.calibrator.apply(sample)
         if sample.mag_ut is not None:
             self._last_mag_s = raw.arrival_s
@@ -204,11 +221,11 @@ class Pipeline:
             self.endpoint.statustext(MAV_SEVERITY_INFO, text)
         if info.who_am_i not in _MODELS:
             expected = " or ".join(f"0x{code:02X}" for code in _MODELS)
-            self._warn(f"unexpected WHO_AM_I 0x{info.who_am_i:02X} (expected {expected})")
+            self.warn(f"unexpected WHO_AM_I 0x{info.who_am_i:02X} (expected {expected})")
         if not info.mag_present:
-            self._warn("magnetometer (AK8963) not answering: heading from the gyro only")
+            self.warn("magnetometer (AK8963) not answering: heading from the gyro only")
         elif info.ak8963_wia != mpu9250.AK8963_WIA:
-            self._warn(
+            self.warn(
                 f"unexpected AK8963 WIA 0x{info.ak8963_wia:02X} "
                 f"(expected 0x{mpu9250.AK8963_WIA:02X}): is this an MPU-9250?"
             )
@@ -238,11 +255,11 @@ class Pipeline:
         if settled and off:
             self.set_estimator_rate(float(round(measured_hz)))
 
-    def reset_estimator(self) -> None:
+    def reset_estimator(self, why: str = "reset requested") -> None:
         """The report's ``reset``: restart the estimator, zero position and initial heading."""
         self.estimator.reset()
         self.stats.resets += 1
-        log.info("estimator reset")
+        log.info("estimator reset (%s)", why)
         self.endpoint.statustext(MAV_SEVERITY_INFO, "Estimator reset")
 
     # -- link ------------------------------------------------------------------------------
@@ -272,7 +289,7 @@ class Pipeline:
     def _on_source_event(self, kind: str, message: str) -> None:
         if kind == "disconnected":
             self.stats.disconnects += 1
-            self._warn(f"IMU link lost: {message}")
+            self.warn(f"IMU link lost: {message}")
             self._report_health(self.clock())
         elif kind == "reconnected":
             log.info("IMU link back: %s", message)
@@ -311,9 +328,10 @@ class Pipeline:
         self._lost_window_mark = self.decoder.stats.samples_lost
         self._received_mark = self.stats.samples
         if self._was_healthy and not health.device_connected and self.source.connected:
-            self._warn(f"IMU silent: no samples for {self.settings.link_timeout_s:.1f} s")
+            self.warn(f"IMU silent: no samples for {self.settings.link_timeout_s:.1f} s")
         self._was_healthy = health.device_connected
 
-    def _warn(self, text: str) -> None:
+    def warn(self, text: str) -> None:
+        """Log a warning and send it as STATUSTEXT."""
         log.warning("%s", text)
         self.endpoint.statustext(MAV_SEVERITY_WARNING, text)

@@ -28,7 +28,10 @@ from bridge.sim.arduino import SimArduinoSettings, SimulatedArduino
 from bridge.sim.device import MAX_SET_RATE_HZ
 from bridge.sim.firmware import FirmwareSim, FirmwareSimSettings
 from bridge.sim.motion import TruthState
-from bridge.sim.scenarios import SCENARIOS
+from bridge.sim.operator import OperatorSettings, SimOperator
+from bridge.sim.person import SimulatedPerson
+from bridge.sim.poses import ControllableMotion
+from bridge.sim.scenarios import SCENARIOS, Scenario, create_scenario
 from bridge.sources.base import ByteSource
 from bridge.sources.capture import CaptureSource, CaptureWriter
 from bridge.sources.serial_port import SerialSettings, SerialSource
@@ -61,8 +64,12 @@ class SourceSettings:
     ``sim``: "python" or "firmware", a device simulator on a pty; ``sim_scenario``,
     ``sim_seed``, ``sim_format`` and ``sim_rate_hz`` (the last two for "python" only);
     ``sim_link_path`` a stable symlink to the simulator's pty; ``sim_realtime`` False produces
-    samples as fast as they are read. ``record``: also write every byte read to this capture
-    file.
+    samples as fast as they are read. ``sim_operator_port``: also run the simulated operator
+    (``bridge.sim.operator``), a MAVLink client listening on that UDP port on 127.0.0.1 that
+    moves the simulated device as a person would during a calibration (the bridge needs an
+    output to it); ``sim_confirm`` its way of pressing the key (None: it only moves the device;
+    "qgc", "mavproxy" or "missionplanner": it also confirms each step). ``record``: also
+    write every byte read to this capture file.
     """
 
     port: str | None = None
@@ -78,6 +85,8 @@ class SourceSettings:
     sim_rate_hz: float = 200.0
     sim_link_path: str | None = None
     sim_realtime: bool = True
+    sim_operator_port: int | None = None
+    sim_confirm: str | None = None
 
     def __post_init__(self) -> None:
         chosen = [name for name in ("port", "capture", "sim") if getattr(self, name) is not None]
@@ -119,18 +128,29 @@ Simulator = SimulatedArduino | FirmwareSim
 
 
 class OpenedSource:
-    """A built source and the simulator feeding it, if any; ``close()`` stops the simulator.
+    """A built source and the simulator (and simulated operator) feeding it, if any;
+    ``close()`` stops them.
 
     The source itself is opened and closed by its reader (the pipeline); this object owns the
     simulator's lifetime. Use it as a context manager.
     """
 
-    def __init__(self, source: ByteSource, simulator: Simulator | None, description: str):
+    def __init__(
+        self,
+        source: ByteSource,
+        simulator: Simulator | None,
+        description: str,
+        operator: SimOperator | None = None,
+    ):
         self.source = source
         self.simulator = simulator
         self.description = description
+        self.operator = operator
 
     def close(self) -> None:
+        operator, self.operator = self.operator, None
+        if operator is not None:
+            operator.stop()
         simulator, self.simulator = self.simulator, None
         if simulator is not None:
             simulator.stop()
@@ -154,9 +174,24 @@ def open_source(
     the clock the MAVLink messages use.
     """
     simulator: Simulator | None = None
+    operator: SimOperator | None = None
     source: ByteSource
     if settings.sim is not None:
-        simulator = _start_simulator(settings, clock, truth_sink)
+        scenario: Scenario = create_scenario(settings.sim_scenario, settings.sim_seed)
+        if settings.sim_operator_port is not None:
+            motion = ControllableMotion(scenario)
+            scenario = motion
+            operator = SimOperator(
+                SimulatedPerson(motion, seed=settings.sim_seed),
+                OperatorSettings(port=settings.sim_operator_port, confirm=settings.sim_confirm),
+            )
+            operator.start()
+        try:
+            simulator = _start_simulator(settings, scenario, clock, truth_sink)
+        except BaseException:
+            if operator is not None:
+                operator.stop()
+            raise
         baud = settings.baud or DEFAULT_BAUD_BINARY
         source = SerialSource(SerialSettings(port=simulator.port, baud=baud))
         if settings.sim == "firmware":
@@ -177,11 +212,14 @@ def open_source(
     if settings.record:
         source = CaptureWriter(source, settings.record)
         description += f", recording to {settings.record}"
-    return OpenedSource(source, simulator, description)
+    return OpenedSource(source, simulator, description, operator)
 
 
 def _start_simulator(
-    settings: SourceSettings, clock: Callable[[], float], truth_sink: TruthSink | None
+    settings: SourceSettings,
+    scenario: Scenario,
+    clock: Callable[[], float],
+    truth_sink: TruthSink | None,
 ) -> Simulator:
     simulator: Simulator
     if settings.sim == "firmware":
@@ -194,6 +232,7 @@ def _start_simulator(
             ),
             truth_sink=truth_sink,
             clock=clock,
+            scenario=scenario,
         )
     else:
         simulator = SimulatedArduino(
@@ -207,6 +246,7 @@ def _start_simulator(
             ),
             truth_sink=truth_sink,
             clock=clock,
+            scenario=scenario,
         )
     simulator.start()
     return simulator

@@ -22,20 +22,22 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from bridge.settings_meta import setting
+
 _WRAP_US = 1 << 32
 
 
 @dataclass(frozen=True)
 class TimebaseSettings:
-    drift_allowance: float = 0.002
+    drift_allowance: float = setting(0.002, unit="s/s", minimum=0.0, maximum=0.1)
     """How fast (s per s) the firmware-to-bridge offset may grow; 0.2 % covers ceramic
     resonators."""
-    max_gap_s: float = 0.5
+    max_gap_s: float = setting(0.5, unit="s", minimum=0.001, maximum=60.0)
     """A firmware-time gap longer than this (or a step backwards) is a device restart or a link
     outage: the mapping restarts and the next ``dt`` falls back to the nominal period."""
-    max_dt_s: float = 0.1
+    max_dt_s: float = setting(0.1, unit="s", minimum=1e-4, maximum=10.0)
     """Upper clamp for ``dt`` handed to the estimator."""
-    text_smoothing: float = 0.02
+    text_smoothing: float = setting(0.02, minimum=1e-4, maximum=1.0)
     """Weight of each new arrival interval in the text-format rate estimate."""
 
 

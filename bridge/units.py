@@ -23,13 +23,16 @@ import numpy as np
 
 from bridge import mpu9250
 from bridge.records import (
+    ACCEL_RANGES_G,
+    GYRO_RANGES_DPS,
     STANDARD_GRAVITY_MPS2,
     DeviceInfo,
     ImuSample,
     MagStatus,
     RawSample,
 )
-from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
+from bridge.rotations import DEFAULT_BOARD_ORIENTATION, ROTATION_NAMES, rotation_matrix
+from bridge.settings_meta import setting
 
 _MAG_INVALID = MagStatus.OVERFLOW | MagStatus.ERROR
 _MAG_TO_ACCEL = np.array([mpu9250.mag_to_accel_axes(*e) for e in np.eye(3)]).T
@@ -38,14 +41,21 @@ _MAG_TO_ACCEL = np.array([mpu9250.mag_to_accel_axes(*e) for e in np.eye(3)]).T
 
 @dataclass(frozen=True)
 class UnitsSettings:
-    board_orientation: str = DEFAULT_BOARD_ORIENTATION
+    board_orientation: str = setting(
+        DEFAULT_BOARD_ORIENTATION,
+        param="AHRS_ORIENTATION",
+        values=ROTATION_NAMES,
+        prefix="ROTATION_",
+        refused={38: "ArduPilot builds ROLL_90_PITCH_68_YAW_293 from angles its name rounds"},
+        label="Board orientation",
+    )
     """ArduPilot rotation from IMU axes to body FRD. The default is the 2015 report's mounting:
     IMU y axis forward, z axis up."""
-    text_gyro_range_dps: int = 250
+    text_gyro_range_dps: int = setting(250, unit="deg/s", allowed=GYRO_RANGES_DPS)
     """Gyro full-scale range the text-format firmware uses (the report's +/-250 deg/s)."""
-    text_accel_range_g: int = 2
+    text_accel_range_g: int = setting(2, unit="g", allowed=ACCEL_RANGES_G)
     """Accel full-scale range the text-format firmware uses (the report's +/-2 g)."""
-    text_asa: tuple[int, int, int] = (128, 128, 128)
+    text_asa: tuple[int, int, int] = setting((128, 128, 128), minimum=0, maximum=255)
     """AK8963 ASA values for the text format, which cannot report them (128 = no adjustment)."""
 
 

@@ -1,5 +1,6 @@
 """Applying a calibration set, and its file round trip."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -83,3 +84,43 @@ def test_bad_files_are_explained(text, message):
 def test_missing_file(tmp_path):
     with pytest.raises(CalibrationFileError, match="not found"):
         load(tmp_path / "nope.toml")
+
+
+def test_scale_misalignment_and_trim_against_hand_computation():
+    """w = trim @ (scale * (w_raw - bias)); a = trim @ A (a_raw - offset) with A symmetric;
+    m = trim @ S (m_raw - offset); trim = Ry(pitch) Rx(roll)."""
+    roll, pitch = 0.1, -0.05
+    cal = CalibrationSet(
+        gyro_bias_rads=(0.01, 0.0, 0.0),
+        gyro_scale=(1.1, 0.9, 1.0),
+        accel_offset_mps2=(0.5, 0.0, 0.0),
+        accel_scale=(1.0, 2.0, 1.0),
+        accel_offdiag=(0.1, 0.0, -0.2),
+        level_trim_rad=(roll, pitch),
+        mag_diag=(1.0, 1.0, 2.0),
+    )
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    trim = ry @ rx
+    s = Calibrator(cal).apply(sample())
+    assert s.gyro_rads == pytest.approx(trim @ [1.1 * 0.09, 0.9 * 0.2, 0.3])
+    a = np.array([[1.0, 0.1, 0.0], [0.1, 2.0, -0.2], [0.0, -0.2, 1.0]])
+    assert s.accel_mps2 == pytest.approx(trim @ (a @ [0.5, 2.0, -9.0]))
+    assert s.mag_ut == pytest.approx(trim @ [10.0, 20.0, 60.0])
+    assert not cal.is_identity()
+    assert CalibrationSet(level_trim_rad=(0.0, 0.0)).is_identity()
+
+
+def test_new_terms_round_trip_through_the_file(tmp_path):
+    cal = CalibrationSet(
+        gyro_scale=(1.01, 0.99, 1.002),
+        accel_offdiag=(0.01, -0.02, 0.003),
+        level_trim_rad=(0.02, -0.01),
+    )
+    save(cal, tmp_path / "cal.toml")
+    back = load(tmp_path / "cal.toml")
+    assert math.isnan(back.reference_temperature_c)
+    assert dataclasses.replace(back, reference_temperature_c=0.0) == dataclasses.replace(
+        cal, reference_temperature_c=0.0
+    )

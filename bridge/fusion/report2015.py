@@ -45,6 +45,7 @@ from bridge.fusion.scalar_kalman import AxisKalman, AxisKalmanState
 from bridge.fusion.tilt import magnetic_heading
 from bridge.quaternion import from_euler, wrap_angle
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, EstimatorFlags
+from bridge.settings_meta import setting
 
 Vector = Sequence[float] | np.ndarray
 
@@ -82,7 +83,7 @@ class Report2015Settings:
     pitch, where per-axis Euler-angle filters and accelerometer tilt break down.
     """
 
-    cutoff_hz: float = 0.1
+    cutoff_hz: float = setting(0.1, param="R15_CF", unit="Hz", minimum=0.001, maximum=50.0)
     """The report's ``cf``: cutoff of the complementary yaw low-pass, Hz (tau = 1/(2 pi cf)).
 
     0.1 Hz (tau = 1.6 s): a raw heading noise of a degree or two at 100 Hz is averaged down to
@@ -91,7 +92,14 @@ class Report2015Settings:
     T / tau of its size, and a residual gyro z bias b costs a steady yaw error of only tau * b
     (0.08 deg for 0.05 deg/s). On the BROAD development trials 0.05-0.1 Hz gave the lowest
     total error; 0.5 Hz was clearly worse."""
-    truncation: float = 0.1
+    truncation: float = setting(
+        0.1,
+        param="R15_TS",
+        unit="m/s/s",
+        minimum=0.0,
+        maximum=10.0,
+        label="Truncation threshold, ts",
+    )
     """The report's ``ts``: per NED axis, an acceleration below this in m/s^2 is set to zero, and
     a velocity below the same number in m/s is set to zero on an axis whose acceleration was
     truncated in that sample.
@@ -101,23 +109,39 @@ class Report2015Settings:
     ts = 0.1 any push below 20 m/s^2 -- so the position could never move. Applying the velocity
     threshold only while that axis is not accelerating keeps what the report wanted (a still or
     coasting device does not creep) and lets real pushes integrate."""
-    mu: float = 0.01
+    mu: float = setting(0.01, param="R15_MU", minimum=0.0, maximum=1.0)
     """The report's mu (eq. 3.2), dimensionless: f_x^2 share in the roll denominator."""
-    kalman_q_angle: float = 1e-4
+    kalman_q_angle: float = setting(
+        1e-4, param="R15_Q_ANGLE", unit="rad^2/s", minimum=0.0, maximum=1.0
+    )
     """Angle process noise intensity, rad^2/s (Q[0,0] = q_angle * dt)."""
-    kalman_q_rate: float = 10.0
+    kalman_q_rate: float = setting(
+        10.0, param="R15_Q_RATE", unit="rad^2/s^3", minimum=0.0, maximum=1000.0
+    )
     """Angle-rate process noise intensity, (rad/s)^2/s: large, the rate follows the gyro."""
-    kalman_q_bias: float = 1e-9
+    kalman_q_bias: float = setting(
+        1e-9, param="R15_Q_BIAS", unit="rad^2/s^3", minimum=0.0, maximum=1.0
+    )
     """Rate-bias random-walk intensity, (rad/s)^2/s."""
-    kalman_r_angle: float = 1e-2
+    kalman_r_angle: float = setting(
+        1e-2, param="R15_R_ANGLE", unit="rad^2", minimum=1e-8, maximum=10.0
+    )
     """Accelerometer angle measurement variance, rad^2 (1e-2: 5.7 deg rms)."""
-    kalman_r_rate: float = 2.5e-5
+    kalman_r_rate: float = setting(
+        2.5e-5, param="R15_R_RATE", unit="rad^2/s^2", minimum=1e-10, maximum=10.0
+    )
     """Gyro angle-rate measurement variance, (rad/s)^2 (2.5e-5: 0.29 deg/s rms)."""
-    kalman_initial_bias_std_rads: float = 0.1
+    kalman_initial_bias_std_rads: float = setting(
+        0.1, param="R15_BIAS_STD0", unit="rad/s", minimum=0.0, maximum=10.0
+    )
     """Initial bias uncertainty, rad/s (0.1 rad/s = 5.7 deg/s, the MPU-9250's zero-rate spec)."""
-    declination_rad: float = 0.0
+    declination_rad: float = setting(
+        0.0, param="COMPASS_DEC", unit="rad", minimum=-math.pi, maximum=math.pi, group="Compass"
+    )
     """Magnetic declination, rad, east positive: added to the magnetic heading for true north."""
-    yaw_reference: Literal["north", "initial"] = "north"
+    yaw_reference: Literal["north", "initial"] = setting(
+        "north", param="R15_YAW_REF", values={0: "north", 1: "initial"}, label="Yaw reference"
+    )
     """"north": yaw (and the NED position frame) w.r.t. true north (magnetic + declination).
     "initial": the report's behaviour, yaw relative to the heading at start or reset."""
 

@@ -1,8 +1,10 @@
 """The MAVLink endpoint: the one place in the bridge that talks MAVLink (pymavlink, MAVLink 2).
 
 The pipeline hands it samples and estimates (``MavlinkEndpoint.publish``), link health
-(``set_health``) and a steady ``tick``; it answers commands on ``poll`` and returns the requests
-the pipeline has to act on (``EndpointRequest``).
+(``set_health``), the parameter table (``set_parameters``), calibration progress
+(``calibration_update``) and a steady ``tick``; it answers ground stations on ``poll`` and returns
+the requests the pipeline has to act on (``EndpointRequest`` and its subclasses in
+``bridge.mavlink.requests``).
 """
 
 import os
@@ -25,9 +27,21 @@ from bridge.mavlink.endpoint import (
     MavlinkEndpoint,
     ResetEstimator,
 )
+from bridge.mavlink.requests import (
+    AcceptCalibration,
+    ApplyCalibration,
+    CancelCalibration,
+    RollbackCalibration,
+    SetParameter,
+    StartCalibration,
+    StepCalibration,
+)
 
 __all__ = [
     "DEFAULT_ENDPOINT_SETTINGS",
+    "AcceptCalibration",
+    "ApplyCalibration",
+    "CancelCalibration",
     "ConnectionStats",
     "EndpointError",
     "EndpointRequest",
@@ -35,5 +49,9 @@ __all__ = [
     "EndpointStats",
     "MavlinkEndpoint",
     "ResetEstimator",
+    "RollbackCalibration",
+    "SetParameter",
+    "StartCalibration",
+    "StepCalibration",
     "mavutil",
 ]

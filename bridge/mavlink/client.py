@@ -13,15 +13,17 @@ import select
 import time
 from typing import Any
 
-from bridge.mavlink import commands, status_messages, streams
+from pymavlink.dialects.v20 import common as mavlink2
+
+from bridge.mavlink import commands, status_messages
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
 
 CLIENT_SYSTEM_ID = 255
 """Ground-station system id, as MAVProxy and QGroundControl use."""
 CLIENT_COMPONENT_ID = 190
 """MAV_COMP_ID_MISSIONPLANNER: a ground-station component."""
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_GCS = mavlink2.MAV_TYPE_GCS
+MAV_AUTOPILOT_INVALID = mavlink2.MAV_AUTOPILOT_INVALID
 REQUEST_RETRY_S = 0.5
 """Resend REQUEST_MESSAGE this often until a heading arrives (UDP may drop it)."""
 
@@ -109,7 +111,7 @@ class _HeadingRequest:
             component,
             commands.MAV_CMD_REQUEST_MESSAGE,
             0,
-            float(streams.MSG_NAMED_VALUE_FLOAT),
+            float(mavlink2.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT),
             0.0,
             0.0,
             0.0,

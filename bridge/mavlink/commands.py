@@ -16,24 +16,27 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from bridge.mavlink import status_messages
-from bridge.mavlink.streams import MSG_AUTOPILOT_VERSION, MSG_MESSAGE_INTERVAL
 
-MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
-MAV_CMD_GET_MESSAGE_INTERVAL = 510
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+M = mavlink2
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+MAV_CMD_GET_MESSAGE_INTERVAL = M.MAV_CMD_GET_MESSAGE_INTERVAL
+MAV_CMD_SET_MESSAGE_INTERVAL = M.MAV_CMD_SET_MESSAGE_INTERVAL
+MAV_CMD_REQUEST_MESSAGE = M.MAV_CMD_REQUEST_MESSAGE
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
 
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
+MAV_RESULT_ACCEPTED = M.MAV_RESULT_ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED
+MAV_RESULT_DENIED = M.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED = M.MAV_RESULT_UNSUPPORTED
+MAV_RESULT_FAILED = M.MAV_RESULT_FAILED
+MAV_RESULT_IN_PROGRESS = M.MAV_RESULT_IN_PROGRESS
 
-REBOOT_ACTION_NONE = 0
-REBOOT_ACTION_REBOOT = 1
-REBOOT_ACTION_POWER_ON = 4
+REBOOT_ACTION_NONE = M.REBOOT_SHUTDOWN_ACTION_NONE
+REBOOT_ACTION_REBOOT = M.REBOOT_SHUTDOWN_ACTION_REBOOT
+REBOOT_ACTION_POWER_ON = M.REBOOT_SHUTDOWN_ACTION_POWER_ON
 """REBOOT_SHUTDOWN_ACTION: POWER_ON on a powered component is ACCEPTED and does nothing."""
 
 
@@ -167,7 +170,7 @@ def _request_message(cmd: Command, link: CommandLink) -> CommandOutcome:
     msg_id = whole_number(cmd.params[0])
     if msg_id is None:
         return CommandOutcome(MAV_RESULT_DENIED)
-    if msg_id == MSG_MESSAGE_INTERVAL:
+    if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
         # param2 names the message whose interval is wanted (MESSAGE_INTERVAL's description).
         return _get_message_interval(
             Command(
@@ -192,7 +195,7 @@ def _request_capabilities(cmd: Command, link: CommandLink) -> CommandOutcome:
         return CommandOutcome(MAV_RESULT_ACCEPTED)
     if flag != 1:
         return CommandOutcome(MAV_RESULT_DENIED)
-    result, message = link.build_once(MSG_AUTOPILOT_VERSION)
+    result, message = link.build_once(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     if result != MAV_RESULT_ACCEPTED or message is None:
         return CommandOutcome(result if result != MAV_RESULT_ACCEPTED else MAV_RESULT_FAILED)
     return CommandOutcome(MAV_RESULT_ACCEPTED, (message,))

@@ -1,33 +1,44 @@
-"""MavlinkEndpoint: the bridge's MAVLink face, tying connections, streams, messages and commands.
+"""MavlinkEndpoint: the bridge's MAVLink face, tying connections, streams, messages, commands,
+parameters and the calibration protocol.
 
 The pipeline drives it from one thread (it is not thread-safe):
 
 - ``publish(sample, estimate)`` once per sample sends the sample-driven streams that are due;
-- ``tick()`` often (>= 50 Hz) sends HEARTBEAT, SYS_STATUS and the MAG_HDG NAMED_VALUE_FLOAT on the
-  endpoint clock, with or without samples (the EST_FLAGS NAMED_VALUE_INT is sample-driven);
-- ``poll()`` reads what the ground stations sent, answers it and returns ``EndpointRequest``s.
+- ``tick()`` often (>= 50 Hz) sends the clock-driven streams (HEARTBEAT, SYS_STATUS, the
+  MAG_HDG NAMED_VALUE_FLOAT, MAG_CAL_PROGRESS during a compass calibration), paced parameter
+  lists and the calibration protocol's timed messages, on the endpoint clock;
+- ``poll()`` reads what the ground stations sent, answers it and returns ``EndpointRequest``s;
+- ``set_parameters(table)`` says what the parameter protocol serves, ``parameter_applied``
+  reports a write the pipeline made (or refused), ``calibration_update`` a calibration
+  session's progress.
 
-Streams go to every connection, each with its own rates; replies go to the connection the
-request came in on.
+Which messages exist, what drives them and their default rates is the registry
+(``bridge.mavlink.registry``). Streams go to every connection, each with its own rates;
+replies go to the connection the request came in on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import numpy as np
 
-from bridge.mavlink import commands, messages, status_messages, streams
+from bridge.mavlink import commands, ftp, messages, registry, status_messages
+from bridge.mavlink.calibration_protocol import CalibrationProtocol
+from bridge.mavlink.calibration_run import COMMANDS as CALIBRATION_COMMANDS
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
+from bridge.mavlink.endpoint_settings import DEFAULT_ENDPOINT_SETTINGS, EndpointSettings
 from bridge.mavlink.links import ConnectionStats, EndpointStats, Link
+from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
 from bridge.mavlink.streams import StreamSchedule
-from bridge.records import Estimate, ImuSample, LinkHealth
+from bridge.parameter_table import ParameterTable
+from bridge.records import CalibrationProgress, Estimate, ImuSample, LinkHealth
 
 log = logging.getLogger(__name__)
 
@@ -42,72 +53,12 @@ __all__ = [
     "ResetEstimator",
 ]
 
-
-@dataclass(frozen=True)
-class EndpointSettings:
-    """Where the endpoint sends, who it is and how often it sends what.
-
-    ``outputs`` are pymavlink connection strings (udpin:/udpout:/tcp:/tcpin:HOST:PORT or a
-    serial device[,baud]). Rates are defaults in Hz (0 = off until a ground station asks);
-    ground stations change them per connection with SET_MESSAGE_INTERVAL or
-    REQUEST_DATA_STREAM. ``imu_rate_hz`` covers RAW_IMU, SCALED_IMU and HIGHRES_IMU;
-    ``attitude_rate_hz`` ATTITUDE and ATTITUDE_QUATERNION; ``position_rate_hz``
-    LOCAL_POSITION_NED and ODOMETRY; ``mag_heading_rate_hz`` the MAG_HDG NAMED_VALUE_FLOAT;
-    ``estimator_flags_rate_hz`` the EST_FLAGS NAMED_VALUE_INT, which is also sent at once
-    whenever the flags change (unless its stream is off).
-    """
-
-    outputs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
-    system_id: int = 1
-    component_id: int = 1
-    imu_rate_hz: float = 50.0
-    attitude_rate_hz: float = 50.0
-    position_rate_hz: float = 10.0
-    heartbeat_rate_hz: float = 1.0
-    sys_status_rate_hz: float = 1.0
-    mag_heading_rate_hz: float = 1.0
-    estimator_flags_rate_hz: float = 1.0
-
-    def __post_init__(self) -> None:
-        if isinstance(self.outputs, str):
-            raise ValueError("outputs must be a tuple of connection strings, not one string")
-        for name in ("system_id", "component_id"):
-            value = getattr(self, name)
-            if not (1 <= value <= 255):
-                raise ValueError(f"{name} must be 1..255, got {value}")
-        for name in _RATE_FIELDS:
-            rate = getattr(self, name)
-            if not (math.isfinite(rate) and rate >= 0):
-                raise ValueError(f"{name} must be a finite rate >= 0 Hz (0 = off), got {rate!r}")
-
-    def default_rates_hz(self) -> dict[int, float]:
-        """Message id -> default rate (Hz) of every periodic stream."""
-        return {
-            streams.MSG_RAW_IMU: self.imu_rate_hz,
-            streams.MSG_SCALED_IMU: self.imu_rate_hz,
-            streams.MSG_HIGHRES_IMU: self.imu_rate_hz,
-            streams.MSG_ATTITUDE: self.attitude_rate_hz,
-            streams.MSG_ATTITUDE_QUATERNION: self.attitude_rate_hz,
-            streams.MSG_LOCAL_POSITION_NED: self.position_rate_hz,
-            streams.MSG_ODOMETRY: self.position_rate_hz,
-            streams.MSG_HEARTBEAT: self.heartbeat_rate_hz,
-            streams.MSG_SYS_STATUS: self.sys_status_rate_hz,
-            streams.MSG_NAMED_VALUE_FLOAT: self.mag_heading_rate_hz,
-            streams.MSG_NAMED_VALUE_INT: self.estimator_flags_rate_hz,
-        }
-
-
-_RATE_FIELDS = (
-    "imu_rate_hz",
-    "attitude_rate_hz",
-    "position_rate_hz",
-    "heartbeat_rate_hz",
-    "sys_status_rate_hz",
-    "mag_heading_rate_hz",
-    "estimator_flags_rate_hz",
+_MISSING = object()
+_CHANGE_PLAN = tuple(
+    (row.msg_id, row.change_key) for row in registry.SAMPLE_ROWS if row.change_key is not None
 )
-
-DEFAULT_ENDPOINT_SETTINGS = EndpointSettings()
+_SAMPLE_PLAN = tuple((row.msg_id, row.mag_flagged, row.build) for row in registry.SAMPLE_ROWS)
+"""The sample rows unpacked once: ``publish`` runs this loop for every message it sends."""
 
 
 class MavlinkEndpoint:
@@ -132,18 +83,32 @@ class MavlinkEndpoint:
         self._clock: Callable[[], float] = clock
         self._links: list[Link] = []
         self._open = False
-        self._health: LinkHealth | None = None
-        self._sample: ImuSample | None = None
-        self._estimate: Estimate | None = None
-        self._mag_ut: np.ndarray | None = None
-        self._mag_seq = 0
-        """Fresh magnetometer readings seen; HIGHRES_IMU flags mag fields when it moved."""
         self._sample_period_s: float | None = None
         self._text_id = 0
-        self._estimator_resets = 0
-        """ResetEstimator requests issued; ODOMETRY.reset_counter (mod 256)."""
-        self._last_flags: int | None = None
-        """The estimator flags last published; a change is sent at once."""
+        self._state = registry.Published()
+        """What the message builders read."""
+        self._last_change: list[Hashable] = [_MISSING] * len(_CHANGE_PLAN)
+        """Change keys last published (the estimator flags), as ``_CHANGE_PLAN``; a change is
+        sent at once."""
+        ids = (settings.system_id, settings.component_id)
+        self._params = ParameterServer(self, *ids)
+        self._calibration = CalibrationProtocol(self, *ids)
+        self._state.calibration = self._calibration
+        self._handlers: dict[str, Callable[[Link, Any, list[EndpointRequest]], None]] = {
+            "COMMAND_LONG": lambda link, m, r: self._command(
+                link, commands.from_command_long(m), r
+            ),
+            "COMMAND_INT": lambda link, m, r: self._command(link, commands.from_command_int(m), r),
+            "COMMAND_ACK": lambda link, m, r: r.extend(self._calibration.handle_ack(link, m)),
+            "REQUEST_DATA_STREAM": lambda link, m, r: self._request_data_stream(link, m),
+            "PING": lambda link, m, r: self._ping(link, m),
+            "PARAM_REQUEST_LIST": lambda link, m, r: self._params.handle_request_list(link, m),
+            "PARAM_REQUEST_READ": lambda link, m, r: self._params.handle_request_read(link, m),
+            "PARAM_SET": lambda link, m, r: r.extend(
+                self._params.handle_set(link, m, self._clock())
+            ),
+            "FILE_TRANSFER_PROTOCOL": lambda link, m, r: self._ftp(link, m),
+        }
 
     @property
     def settings(self) -> EndpointSettings:
@@ -210,56 +175,112 @@ class MavlinkEndpoint:
 
     def set_health(self, health: LinkHealth) -> None:
         """The device link's health, reported in HEARTBEAT.system_status and SYS_STATUS."""
-        self._health = health
+        self._state.health = health
+
+    def update_settings(self, settings: EndpointSettings) -> None:
+        """New settings while running: the default stream rates apply at once on every
+        connection (streams a ground station set keep their rate). Outputs and MAVLink ids
+        cannot change under a running ground station's feet: a change of those is logged and
+        takes effect when the bridge starts again."""
+        old = self._settings
+        fixed = ("outputs", "system_id", "component_id")
+        if any(getattr(settings, name) != getattr(old, name) for name in fixed):
+            log.warning(
+                "MAVLink outputs and ids take effect at the next start; keeping %s as %d:%d",
+                ", ".join(old.outputs),
+                old.system_id,
+                old.component_id,
+            )
+            settings = dataclasses.replace(
+                settings,
+                outputs=old.outputs,
+                system_id=old.system_id,
+                component_id=old.component_id,
+            )
+        self._settings = settings
+        rates = settings.default_rates_hz()
+        for link in self._links:
+            link.schedule.set_default_rates(rates)
+
+    def set_parameters(self, table: ParameterTable) -> None:
+        """The parameters PARAM_REQUEST_LIST, PARAM_REQUEST_READ and PARAM_SET serve; the
+        table's values are read when sent. Handing in a new table with the same parameters
+        (the pipeline rebuilds it after every change) keeps lists in progress going and
+        announces every value that changed with PARAM_VALUE on every connection (a
+        calibration's new offsets, say); one with other parameters restarts lists in progress,
+        since their count and indices changed."""
+        self._params.set_table(table)
+
+    def parameter_applied(self, name: str, accepted: bool, why: str = "") -> None:
+        """The pipeline applied a ``SetParameter`` (or refused it, saying ``why``): PARAM_VALUE
+        with the table's current value goes to every connection, and a refusal's reason as
+        STATUSTEXT to the requester's. Also to announce a value the pipeline changed itself."""
+        self._params.applied(name, accepted, why)
+
+    def calibration_update(self, progress: CalibrationProgress) -> None:
+        """A calibration session's latest progress: sent as STATUSTEXT prompts, positions,
+        MAG_CAL_PROGRESS / MAG_CAL_REPORT and the COMMAND_ACK still owed; HEARTBEAT says
+        MAV_STATE_CALIBRATING until it finishes."""
+        self._calibration.update(progress, self._clock())
 
     def publish(self, sample: ImuSample, estimate: Estimate) -> None:
         """Called once per sample: sends each due sample-driven stream, stamped with
         ``sample.time_s``. Does nothing while the endpoint is closed."""
-        self._sample = sample
-        self._estimate = estimate
+        state = self._state
+        state.sample = sample
+        state.estimate = estimate
         if sample.mag_ut is not None:
-            self._mag_ut = np.array(sample.mag_ut, dtype=float)
-            self._mag_seq += 1
+            state.mag_ut = np.array(sample.mag_ut, dtype=float)
+            state.mag_seq += 1
         if not self._open:
             return
+        changed: tuple[int, ...] = ()
+        last_change = self._last_change
+        for index, (change_id, change_key) in enumerate(_CHANGE_PLAN):
+            key = change_key(state)
+            if last_change[index] != key:
+                last_change[index] = key
+                changed = (*changed, change_id)
         now_s = sample.time_s
         built: dict[tuple[int, bool], Any] = {}
-        flags_changed = int(estimate.flags) != self._last_flags
-        self._last_flags = int(estimate.flags)
         for link in self._links:
-            for msg_id in streams.SAMPLE_DRIVEN:
-                if not link.schedule.due(msg_id, now_s) and not (
-                    flags_changed
-                    and msg_id == streams.MSG_NAMED_VALUE_INT
-                    and link.schedule.interval_s(msg_id) is not None
+            schedule = link.schedule
+            for msg_id, mag_flagged, build in _SAMPLE_PLAN:
+                if not schedule.due(msg_id, now_s) and not (
+                    changed and msg_id in changed and schedule.interval_s(msg_id) is not None
                 ):
                     continue
-                msg = self._sample_message(link, msg_id, built)
+                mag_updated = False
+                if mag_flagged:
+                    mag_updated = link.highres_mag_seq != state.mag_seq
+                    link.highres_mag_seq = state.mag_seq
+                key = (msg_id, mag_updated)
+                if key in built:
+                    msg = built[key]
+                else:
+                    msg = built[key] = build(state, now_s, mag_updated)
                 if msg is not None:
                     link.send(msg)
 
     def tick(self) -> None:
-        """Sends HEARTBEAT, SYS_STATUS and MAG_HDG when due on the endpoint clock."""
+        """Sends the clock-driven streams that are due, the paced parameter lists and the
+        calibration protocol's timed messages, on the endpoint clock."""
         if not self._open:
             return
         now_s = self._clock()
-        heading = self._heading_rad()
+        state = self._state
         built: dict[int, Any] = {}
         for link in self._links:
-            if link.schedule.due(streams.MSG_HEARTBEAT, now_s):
-                if streams.MSG_HEARTBEAT not in built:
-                    built[streams.MSG_HEARTBEAT] = status_messages.heartbeat(self._health)
-                link.send(built[streams.MSG_HEARTBEAT])
-            if link.schedule.due(streams.MSG_SYS_STATUS, now_s):
-                if streams.MSG_SYS_STATUS not in built:
-                    built[streams.MSG_SYS_STATUS] = status_messages.sys_status(self._health)
-                link.send(built[streams.MSG_SYS_STATUS])
-            if link.schedule.due(streams.MSG_NAMED_VALUE_FLOAT, now_s) and math.isfinite(heading):
-                if streams.MSG_NAMED_VALUE_FLOAT not in built:
-                    built[streams.MSG_NAMED_VALUE_FLOAT] = status_messages.named_value_float(
-                        now_s, status_messages.MAG_HEADING_NAME, heading
-                    )
-                link.send(built[streams.MSG_NAMED_VALUE_FLOAT])
+            for row in registry.CLOCK_ROWS:
+                if not link.schedule.due(row.msg_id, now_s):
+                    continue
+                msg = built.get(row.msg_id, _MISSING)
+                if msg is _MISSING:
+                    msg = built[row.msg_id] = row.build(state, now_s, False)
+                if msg is not None:
+                    link.send(msg)
+        self._params.pump(now_s, self._links)
+        self._calibration.tick(now_s)
 
     def poll(self) -> list[EndpointRequest]:
         """Reads and answers everything waiting on every connection, without blocking;
@@ -282,14 +303,42 @@ class MavlinkEndpoint:
                     link.last_receive_error = result.errors[0]
                     log.warning("reading MAVLink connection %s: %s", link.url, result.errors[0])
             link.packets_received += len(result.messages)
+            us = (self._settings.system_id, self._settings.component_id)
             for msg in result.messages:
-                self._handle(link, msg, requests)
+                if (msg.get_srcSystem(), msg.get_srcComponent()) == us:
+                    continue  # our own packets looped back
+                handler = self._handlers.get(msg.get_type())
+                if handler is not None:
+                    handler(link, msg, requests)
+        requests.extend(self._calibration.due_requests(self._clock()))
         return requests
 
     def statustext(self, severity: int, text: str) -> None:
         """Send ``text`` with MAV_SEVERITY ``severity`` to every connection; texts over 50 bytes
         go out as chunks sharing one id (MAVLink 2 id/chunk_seq). A severity outside 0..7 (it
         may come from the device) is clamped rather than refused."""
+        self.text(severity, text)
+
+    @property
+    def estimator_resets(self) -> int:
+        """Estimator resets requested through this endpoint (ODOMETRY.reset_counter mod 256)."""
+        return self._state.estimator_resets
+
+    @property
+    def stats(self) -> EndpointStats:
+        return EndpointStats(tuple(link.stats() for link in self._links))
+
+    # links.Outbox, for the parameter and calibration protocols
+
+    def send(self, link: Link | None, msg: Any) -> None:
+        """``msg`` on ``link``, or on every connection when ``link`` is None."""
+        if not self._open:
+            return
+        for target in self._links if link is None else (link,):
+            target.send(msg)
+
+    def text(self, severity: int, text: str, link: Link | None = None) -> None:
+        """STATUSTEXT ``text`` on ``link``, or on every connection when ``link`` is None."""
         severity = min(max(int(severity), 0), 7)
         text_id = 0
         if len(status_messages.split_statustext(text)) > 1:
@@ -299,134 +348,57 @@ class MavlinkEndpoint:
         if not self._open:
             log.debug("endpoint closed, STATUSTEXT not sent: %s", text)
             return
-        for link in self._links:
-            for chunk in chunks:
-                link.send(chunk)
-
-    @property
-    def estimator_resets(self) -> int:
-        """Estimator resets requested through this endpoint (ODOMETRY.reset_counter mod 256)."""
-        return self._estimator_resets
-
-    @property
-    def stats(self) -> EndpointStats:
-        return EndpointStats(tuple(link.stats() for link in self._links))
+        for chunk in chunks:
+            self.send(link, chunk)
 
     # internals
 
-    def _heading_rad(self) -> float:
-        if self._estimate is None:
-            return math.nan
-        return float(self._estimate.mag_heading_rad)
-
-    def _sample_message(self, link: Link, msg_id: int, built: dict[tuple[int, bool], Any]) -> Any:
-        sample, estimate = self._sample, self._estimate
-        if sample is None or estimate is None:
-            return None
-        mag_updated = False
-        if msg_id == streams.MSG_HIGHRES_IMU:
-            mag_updated = link.highres_mag_seq != self._mag_seq
-            link.highres_mag_seq = self._mag_seq
-        key = (msg_id, mag_updated)
-        if key in built:
-            return built[key]
-        if msg_id == streams.MSG_RAW_IMU:
-            msg = messages.raw_imu(sample)
-        elif msg_id == streams.MSG_SCALED_IMU:
-            msg = messages.scaled_imu(sample, self._mag_ut)
-        elif msg_id == streams.MSG_HIGHRES_IMU:
-            msg = messages.highres_imu(sample, self._mag_ut, mag_updated)
-        elif msg_id == streams.MSG_ATTITUDE:
-            msg = messages.attitude(sample.time_s, estimate)
-        elif msg_id == streams.MSG_ATTITUDE_QUATERNION:
-            msg = messages.attitude_quaternion(sample.time_s, estimate)
-        elif msg_id == streams.MSG_LOCAL_POSITION_NED:
-            msg = messages.local_position_ned(sample.time_s, estimate)
-        elif msg_id == streams.MSG_ODOMETRY:
-            msg = messages.odometry(sample.time_s, estimate, self._estimator_resets)
-        elif msg_id == streams.MSG_NAMED_VALUE_INT:
-            msg = status_messages.estimator_flags(sample.time_s, estimate)
-        else:
-            raise KeyError(f"message {msg_id} is not sample-driven")
-        built[key] = msg
-        return msg
+    def _for_us(self, target_system: int, target_component: int) -> bool:
+        return commands.addressed_to_us(
+            target_system, target_component, self._settings.system_id, self._settings.component_id
+        )
 
     def _build_once(self, link: Link, msg_id: int) -> tuple[int, Any | None]:
         """A one-shot message for REQUEST_MESSAGE, with the MAV_RESULT to acknowledge."""
-        if msg_id == streams.MSG_HEARTBEAT:
-            return commands.MAV_RESULT_ACCEPTED, status_messages.heartbeat(self._health)
-        if msg_id == streams.MSG_SYS_STATUS:
-            return commands.MAV_RESULT_ACCEPTED, status_messages.sys_status(self._health)
-        if msg_id == streams.MSG_AUTOPILOT_VERSION:
-            return commands.MAV_RESULT_ACCEPTED, status_messages.autopilot_version()
-        if msg_id == streams.MSG_NAMED_VALUE_FLOAT:
-            heading = self._heading_rad()
-            if math.isfinite(heading):
-                msg = status_messages.named_value_float(
-                    self._clock(), status_messages.MAG_HEADING_NAME, heading
-                )
-                return commands.MAV_RESULT_ACCEPTED, msg
-            if self._health is not None and not self._health.mag_present:
-                return commands.MAV_RESULT_FAILED, None  # no magnetometer: waiting will not help
-            return commands.MAV_RESULT_TEMPORARILY_REJECTED, None
-        if msg_id in streams.SAMPLE_DRIVEN:
-            if self._sample is None or self._estimate is None:
-                return commands.MAV_RESULT_TEMPORARILY_REJECTED, None
-            msg = self._sample_message(link, msg_id, {})
-            if msg is None:
-                return commands.MAV_RESULT_FAILED, None  # RAW_IMU without a raw record
-            return commands.MAV_RESULT_ACCEPTED, msg
-        return commands.MAV_RESULT_DENIED, None
+        row = registry.BY_ID.get(msg_id)
+        if row is None:
+            return commands.MAV_RESULT_DENIED, None
+        state = self._state
+        mag_updated = False
+        if row.mag_flagged and state.sample is not None and state.estimate is not None:
+            mag_updated = link.highres_mag_seq != state.mag_seq
+            link.highres_mag_seq = state.mag_seq
+        return row.answer_request(state, self._clock(), mag_updated)
 
-    def _handle(self, link: Link, msg: Any, requests: list[EndpointRequest]) -> None:
-        src_system, src_component = msg.get_srcSystem(), msg.get_srcComponent()
-        us = (self._settings.system_id, self._settings.component_id)
-        if (src_system, src_component) == us:
-            return  # our own packets looped back
-        kind = msg.get_type()
-        if kind == "COMMAND_LONG":
-            self._handle_command(link, commands.from_command_long(msg), requests)
-        elif kind == "COMMAND_INT":
-            self._handle_command(link, commands.from_command_int(msg), requests)
-        elif kind == "REQUEST_DATA_STREAM":
-            self._handle_request_data_stream(link, msg)
-        elif kind == "PING" and msg.target_system == 0 and msg.target_component == 0:
-            # A request (targets 0); a PING with targets is someone's response: not for us.
-            link.send(status_messages.ping_reply(msg.time_usec, msg.seq, src_system, src_component))
-
-    def _handle_command(
-        self, link: Link, cmd: commands.Command, requests: list[EndpointRequest]
-    ) -> None:
-        system_id, component_id = self._settings.system_id, self._settings.component_id
-        if not commands.addressed_to_us(
-            cmd.target_system, cmd.target_component, system_id, component_id
-        ):
+    def _command(self, link: Link, cmd: commands.Command, requests: list[EndpointRequest]) -> None:
+        if not self._for_us(cmd.target_system, cmd.target_component):
             return
-        outcome = commands.handle_command(cmd, link, component_id)
-        link.send(
-            status_messages.command_ack(
-                cmd.command, outcome.result, cmd.source_system, cmd.source_component
-            )
-        )
-        for reply in outcome.replies:
+        sender = (cmd.source_system, cmd.source_component)
+        if cmd.command in CALIBRATION_COMMANDS:
+            outcome = self._calibration.handle_command(link, cmd, self._clock())
+            link.send(status_messages.command_ack(cmd.command, outcome.result, *sender))
+            for severity, text in outcome.texts:
+                self.text(severity, text, link)
+            requests.extend(outcome.requests)
+            return
+        result = commands.handle_command(cmd, link, self._settings.component_id)
+        link.send(status_messages.command_ack(cmd.command, result.result, *sender))
+        for reply in result.replies:
             link.send(reply)
-        if outcome.reset_estimator:
+        if result.reset_estimator:
             # Counted here, where the reset is decided: the pipeline acts on the request before
             # the next publish, so every ODOMETRY after it carries the new count.
-            self._estimator_resets += 1
-            requests.append(ResetEstimator(cmd.source_system, cmd.source_component, link.url))
+            self._state.estimator_resets += 1
+            requests.append(ResetEstimator(*sender, link.url))
 
-    def _handle_request_data_stream(self, link: Link, msg: Any) -> None:
-        system_id, component_id = self._settings.system_id, self._settings.component_id
-        if not commands.addressed_to_us(
-            msg.target_system, msg.target_component, system_id, component_id
-        ):
+    def _request_data_stream(self, link: Link, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
             return
         group = int(msg.req_stream_id)
-        if group == streams.DATA_STREAM_ALL:
-            msg_ids = [i for ids in streams.DATA_STREAM_GROUPS.values() for i in ids]
-        elif group in streams.DATA_STREAM_GROUPS:
-            msg_ids = list(streams.DATA_STREAM_GROUPS[group])
+        if group == registry.DATA_STREAM_ALL:
+            msg_ids = [i for ids in registry.DATA_STREAM_GROUPS.values() for i in ids]
+        elif group in registry.DATA_STREAM_GROUPS:
+            msg_ids = list(registry.DATA_STREAM_GROUPS[group])
         else:
             log.debug("REQUEST_DATA_STREAM for group %d, which we do not send", group)
             return
@@ -438,3 +410,16 @@ class MavlinkEndpoint:
         else:
             rate_hz = float(msg.req_message_rate)
         link.schedule.set_group_rate(msg_ids, rate_hz)
+
+    def _ping(self, link: Link, msg: Any) -> None:
+        # A request has targets 0; a PING with targets is someone's response: not for us.
+        if msg.target_system == 0 and msg.target_component == 0:
+            sender = (msg.get_srcSystem(), msg.get_srcComponent())
+            link.send(status_messages.ping_reply(msg.time_usec, msg.seq, *sender))
+
+    def _ftp(self, link: Link, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        answer = ftp.reply(msg)
+        if answer is not None:
+            link.send(answer)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from bridge.mavlink.streams import StreamSchedule
 
@@ -14,6 +14,15 @@ log = logging.getLogger(__name__)
 
 OnceBuilder = Callable[["Link", int], tuple[int, Any | None]]
 """Builds a one-shot message for REQUEST_MESSAGE on a link: (MAV_RESULT, message or None)."""
+
+
+class Outbox(Protocol):
+    """How the protocols behind the endpoint (parameters, calibration) send: on one
+    connection (a ``Link``), or on every one when ``link`` is None."""
+
+    def send(self, link: Any | None, msg: Any) -> None: ...
+
+    def text(self, severity: int, text: str, link: Any | None = None) -> None: ...
 
 
 @dataclass(frozen=True)

@@ -22,39 +22,45 @@ MAG_HEADING_NAME = "MAG_HDG"
 ESTIMATOR_FLAGS_NAME = "EST_FLAGS"
 """NAMED_VALUE_INT name of the estimator's state bits (``bridge.records.EstimatorFlags``:
 INITIALISED 0x01, HEADING_FROM_MAG 0x02, AT_REST 0x04, MAG_DISTURBED 0x08, YAW_RELATIVE 0x10)."""
-MAV_TYPE_GENERIC = 0
-MAV_AUTOPILOT_GENERIC = 0
-MAV_STATE_BOOT = 1
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
-SENSOR_3D_GYRO = 0x1
-SENSOR_3D_ACCEL = 0x2
-SENSOR_3D_MAG = 0x4
-SENSOR_GEOFENCE = 0x100000
-SENSOR_AHRS = 0x200000
-CAPABILITY_COMMAND_INT = 8
-CAPABILITY_MAVLINK2 = 8192
-FIRMWARE_VERSION_TYPE_DEV = 0
-FIRMWARE_VERSION_TYPE_OFFICIAL = 255
+M = mavlink2
+SENSORS_PRESENT = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_AHRS
+)
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+)
+"""AUTOPILOT_VERSION.capabilities. PARAM_ENCODE_C_CAST: a PARAM_VALUE's float is the value
+itself (every parameter goes out as REAL32, see ``bridge.mavlink.params``)."""
 
 
-def heartbeat(health: LinkHealth | None) -> mavlink2.MAVLink_heartbeat_message:
+def system_state(health: LinkHealth | None, calibrating: bool = False) -> int:
+    """HEARTBEAT.system_status: CRITICAL while the device link is down, CALIBRATING while a
+    calibration runs, BOOT before the first health report, else ACTIVE."""
+    if health is not None and not health.device_connected:
+        return int(M.MAV_STATE_CRITICAL)
+    if calibrating:
+        return int(M.MAV_STATE_CALIBRATING)
+    if health is None:
+        return int(M.MAV_STATE_BOOT)
+    return int(M.MAV_STATE_ACTIVE)
+
+
+def heartbeat(
+    health: LinkHealth | None, calibrating: bool = False
+) -> mavlink2.MAVLink_heartbeat_message:
     """HEARTBEAT: a generic component (QGC and MAVSDK accept it as a vehicle from component 1).
 
-    ``health`` None means no health report yet: MAV_STATE_BOOT.
+    MAV_AUTOPILOT_GENERIC on purpose: with ARDUPILOTMEGA, QGroundControl and MAVProxy expect
+    ArduPilot's whole parameter set. ``system_status`` from ``system_state``.
     """
-    if health is None:
-        state = MAV_STATE_BOOT
-    elif not health.device_connected:
-        state = MAV_STATE_CRITICAL
-    else:
-        state = MAV_STATE_ACTIVE
     return mavlink2.MAVLink_heartbeat_message(
-        type=MAV_TYPE_GENERIC,
-        autopilot=MAV_AUTOPILOT_GENERIC,
+        type=M.MAV_TYPE_GENERIC,
+        autopilot=M.MAV_AUTOPILOT_GENERIC,
         base_mode=0,
         custom_mode=0,
-        system_status=state,
+        system_status=system_state(health, calibrating),
         mavlink_version=3,
     )
 
@@ -66,19 +72,19 @@ def sensor_bits(health: LinkHealth | None) -> tuple[int, int, int]:
     GEOFENCE health bit is always set (never present): MAVProxy reports a fence breach otherwise.
     """
     link = health if health is not None else LinkHealth()
-    present = SENSOR_3D_GYRO | SENSOR_3D_ACCEL | SENSOR_AHRS
+    present = SENSORS_PRESENT
     if link.mag_present:
-        present |= SENSOR_3D_MAG
-    healthy = SENSOR_GEOFENCE
+        present |= M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    healthy = M.MAV_SYS_STATUS_GEOFENCE
     if link.device_connected:
         if link.gyro_healthy:
-            healthy |= SENSOR_3D_GYRO
+            healthy |= M.MAV_SYS_STATUS_SENSOR_3D_GYRO
         if link.accel_healthy:
-            healthy |= SENSOR_3D_ACCEL
+            healthy |= M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
         if link.mag_present and link.mag_healthy:
-            healthy |= SENSOR_3D_MAG
+            healthy |= M.MAV_SYS_STATUS_SENSOR_3D_MAG
         if link.ahrs_healthy:
-            healthy |= SENSOR_AHRS
+            healthy |= M.MAV_SYS_STATUS_AHRS
     return present, present, healthy
 
 
@@ -218,15 +224,15 @@ def software_version_word(version: str = __version__) -> int:
             digits += char
         parts.append(min(int(digits or "0"), 255))
     parts += [0] * (3 - len(parts))
-    release = FIRMWARE_VERSION_TYPE_DEV if "dev" in version else FIRMWARE_VERSION_TYPE_OFFICIAL
+    release = M.FIRMWARE_VERSION_TYPE_DEV if "dev" in version else M.FIRMWARE_VERSION_TYPE_OFFICIAL
     return (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | release
 
 
 def autopilot_version() -> mavlink2.MAVLink_autopilot_version_message:
-    """AUTOPILOT_VERSION: MAVLink 2 and COMMAND_INT capable, the bridge's version, no ids."""
+    """AUTOPILOT_VERSION: ``CAPABILITIES``, the bridge's version, no ids."""
     zeros8 = [0] * 8
     return mavlink2.MAVLink_autopilot_version_message(
-        capabilities=CAPABILITY_MAVLINK2 | CAPABILITY_COMMAND_INT,
+        capabilities=CAPABILITIES,
         flight_sw_version=software_version_word(),
         middleware_sw_version=0,
         os_sw_version=0,

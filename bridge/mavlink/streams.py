@@ -1,4 +1,4 @@
-"""The stream table: which messages the endpoint sends periodically, at which intervals, and when.
+"""Stream scheduling: at which intervals, and when, the periodic messages of one connection go out.
 
 Each connection owns one ``StreamSchedule`` so a ground station that slows a stream (MAVProxy asks
 for 4 Hz of everything when it connects) does not slow it for the other outputs, just as
@@ -19,45 +19,16 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-MSG_HEARTBEAT = 0
-MSG_SYS_STATUS = 1
-MSG_SCALED_IMU = 26
-MSG_RAW_IMU = 27
-MSG_ATTITUDE = 30
-MSG_ATTITUDE_QUATERNION = 31
-MSG_LOCAL_POSITION_NED = 32
-MSG_HIGHRES_IMU = 105
-MSG_AUTOPILOT_VERSION = 148
-MSG_MESSAGE_INTERVAL = 244
-MSG_NAMED_VALUE_FLOAT = 251
-MSG_NAMED_VALUE_INT = 252
-MSG_ODOMETRY = 331
+from pymavlink.dialects.v20 import common as mavlink2
 
-SAMPLE_DRIVEN: tuple[int, ...] = (
-    MSG_RAW_IMU,
-    MSG_SCALED_IMU,
-    MSG_HIGHRES_IMU,
-    MSG_ATTITUDE,
-    MSG_ATTITUDE_QUATERNION,
-    MSG_LOCAL_POSITION_NED,
-    MSG_ODOMETRY,
-    MSG_NAMED_VALUE_INT,
-)
-"""Streams sent from ``publish`` (one check per sample), in sending order; NAMED_VALUE_INT
-carries the estimator's flags ("EST_FLAGS"). The others (HEARTBEAT, SYS_STATUS and the MAG_HDG
-NAMED_VALUE_FLOAT) are sent from ``tick`` on the endpoint clock."""
+from bridge.mavlink.registry import SAMPLE_DRIVEN
 
-DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
-    1: (MSG_RAW_IMU, MSG_SCALED_IMU, MSG_HIGHRES_IMU),  # MAV_DATA_STREAM_RAW_SENSORS
-    2: (MSG_SYS_STATUS, MSG_NAMED_VALUE_INT),  # MAV_DATA_STREAM_EXTENDED_STATUS
-    6: (MSG_LOCAL_POSITION_NED, MSG_ODOMETRY),  # MAV_DATA_STREAM_POSITION
-    10: (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION),  # MAV_DATA_STREAM_EXTRA1
-}
-"""REQUEST_DATA_STREAM groups, modelled on ArduPilot's (RAW_IMU in RAW_SENSORS, SYS_STATUS in
-EXTENDED_STATUS, LOCAL_POSITION_NED in POSITION, ATTITUDE in EXTRA1); ODOMETRY, the position
-with its covariances, goes with LOCAL_POSITION_NED, and the estimator flags with SYS_STATUS.
-0 (ALL) means all of them."""
-DATA_STREAM_ALL = 0
+MSG_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+MSG_RAW_IMU = mavlink2.MAVLINK_MSG_ID_RAW_IMU
+MSG_ATTITUDE = mavlink2.MAVLINK_MSG_ID_ATTITUDE
+MSG_LOCAL_POSITION_NED = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+MSG_ODOMETRY = mavlink2.MAVLINK_MSG_ID_ODOMETRY
+"""Ids the stream tests name; every message's row is in ``bridge.mavlink.registry``."""
 
 _EPSILON_S = 1e-9
 """Tolerance for float round-off when the sample period is not known."""
@@ -82,18 +53,23 @@ class StreamSchedule:
     """Intervals and due times of the periodic streams of one connection.
 
     ``default_rates_hz`` maps message id -> default rate (0 = off by default); it also defines
-    which ids this schedule knows. ``sample_period_s`` (None while unknown) clamps sample-driven
-    intervals.
+    which ids this schedule knows. ``sample_period_s`` (None while unknown) clamps the intervals
+    of the ``sample_driven`` ids (by default the registry's sample-driven rows).
     """
 
-    def __init__(self, default_rates_hz: dict[int, float], sample_period_s: float | None = None):
+    def __init__(
+        self,
+        default_rates_hz: dict[int, float],
+        sample_period_s: float | None = None,
+        sample_driven: frozenset[int] = SAMPLE_DRIVEN,
+    ):
         self._streams: dict[int, _StreamState] = {}
         for msg_id, rate_hz in default_rates_hz.items():
             interval = interval_from_rate(rate_hz)
             self._streams[msg_id] = _StreamState(
                 default_interval_s=interval,
                 requested_interval_s=interval,
-                sample_driven=msg_id in SAMPLE_DRIVEN,
+                sample_driven=msg_id in sample_driven,
             )
         self._sample_period_s = sample_period_s
 
@@ -143,6 +119,21 @@ class StreamSchedule:
 
     def reset_to_default(self, msg_id: int) -> None:
         self.set_interval(msg_id, self._streams[msg_id].default_interval_s)
+
+    def set_default_rates(self, default_rates_hz: dict[int, float]) -> None:
+        """New default rates (Hz, 0 = off) for the ids this schedule knows. A stream still at
+        its old default moves to the new one at once; one a ground station set keeps its
+        interval (and gets the new default when it asks for the default again)."""
+        for msg_id, rate_hz in default_rates_hz.items():
+            state = self._streams.get(msg_id)
+            if state is None:
+                continue
+            interval = interval_from_rate(rate_hz)
+            at_default = state.requested_interval_s == state.default_interval_s
+            state.default_interval_s = interval
+            if at_default and state.requested_interval_s != interval:
+                state.requested_interval_s = interval
+                state.next_due_s = None
 
     def set_group_rate(self, msg_ids: Iterable[int], rate_hz: float | None) -> None:
         """REQUEST_DATA_STREAM semantics: a rate in Hz, 0 to stop, None for the defaults."""

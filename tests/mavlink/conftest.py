@@ -54,3 +54,13 @@ def linked(peers, endpoints, clock) -> tuple[MavlinkEndpoint, Peer]:
     endpoint.set_sample_rate(200.0)
     connect(peer, endpoint)
     return endpoint, peer
+
+
+@pytest.fixture
+def station(linked, clock):
+    """A ground station and a healthy endpoint (see ``calibration_testkit.Station``)."""
+    from calibration_testkit import HEALTHY, Station
+
+    endpoint, peer = linked
+    endpoint.set_health(HEALTHY)
+    return Station(endpoint, peer, clock)

@@ -237,3 +237,19 @@ def publish_run(
 
 def of_type(msgs: Iterable[Any], kind: str) -> list[Any]:
     return [m for m in msgs if m.get_type() == kind]
+
+
+def texts(msgs: Iterable[Any]) -> list[str]:
+    """The STATUSTEXTs among ``msgs`` as a person reads them: chunks sharing an id (MAVLink 2's
+    id/chunk_seq) joined in order, each text where its first chunk arrived."""
+    out: list[str] = []
+    pending: dict[int, int] = {}
+    for msg in of_type(msgs, "STATUSTEXT"):
+        if msg.id == 0:
+            out.append(msg.text)
+        elif msg.id in pending:
+            out[pending[msg.id]] += msg.text
+        else:
+            pending[msg.id] = len(out)
+            out.append(msg.text)
+    return out

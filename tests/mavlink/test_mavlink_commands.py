@@ -131,7 +131,8 @@ def test_autopilot_version(linked):
         ack, after, _ = answer(endpoint, peer, cmd, *params)
         assert ack.result == MAV_RESULT_ACCEPTED
         (version,) = of_type(after, "AUTOPILOT_VERSION")
-        assert version.capabilities == 8192 | 8  # MAVLINK2 | COMMAND_INT
+        # MAVLINK2 | COMMAND_INT | PARAM_ENCODE_C_CAST (every parameter goes out as REAL32)
+        assert version.capabilities == 8192 | 8 | 131072
         assert version.flight_sw_version == (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0 release
 
 
@@ -182,7 +183,7 @@ def test_command_int_is_handled_like_command_long(linked):
     assert ack.result == MAV_RESULT_UNSUPPORTED
 
 
-@pytest.mark.parametrize("cmd", [MAV_CMD_COMPONENT_ARM_DISARM, 241, 42424, 176, 0])
+@pytest.mark.parametrize("cmd", [MAV_CMD_COMPONENT_ARM_DISARM, 42428, 176, 0])
 def test_unknown_commands_are_unsupported(linked, cmd):
     endpoint, peer = linked
     ack, _, requests = answer(endpoint, peer, cmd, 1)
