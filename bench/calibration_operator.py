@@ -35,19 +35,12 @@ from bridge.sim import (
     SimulatedImu,
 )
 from bridge.sim.motion import TruthState, truth_from_pose
+from bridge.sim.person import POSITION_EULER_DEG
 from bridge.sim.scenarios import TumbleScenario
 from bridge.units import UnitConverter, UnitsSettings
 
-POSES_DEG: dict[AccelPosition, tuple[float, float]] = {
-    AccelPosition.LEVEL: (0.0, 0.0),
-    AccelPosition.LEFT: (-90.0, 0.0),
-    AccelPosition.RIGHT: (90.0, 0.0),
-    AccelPosition.NOSEDOWN: (0.0, -90.0),
-    AccelPosition.NOSEUP: (0.0, 90.0),
-    AccelPosition.BACK: (180.0, 0.0),
-}
-"""(roll, pitch) of each six-position orientation: the roll/pitch whose specific force is the
-position's direction (left side down is roll -90 deg)."""
+POSES_DEG = POSITION_EULER_DEG
+"""(roll, pitch) of each six-position orientation, as the simulated person holds it."""
 
 
 # --- the simulated person --------------------------------------------------------------------

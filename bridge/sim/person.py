@@ -27,7 +27,7 @@ from bridge.sim.poses import ControllableMotion, MotionChange
 
 Quat = tuple[float, float, float, float]
 
-_POSITION_EULER_DEG: dict[AccelPosition, tuple[float, float]] = {
+POSITION_EULER_DEG: dict[AccelPosition, tuple[float, float]] = {
     AccelPosition.LEVEL: (0.0, 0.0),
     AccelPosition.LEFT: (-90.0, 0.0),
     AccelPosition.RIGHT: (90.0, 0.0),
@@ -42,7 +42,7 @@ is rolled left (the left side down), nose DOWN is pitched down, on its BACK is u
 def position_attitude(position: AccelPosition, heading_rad: float) -> Quat:
     """The attitude (w, x, y, z) of ``position`` with the device facing ``heading_rad``."""
     try:
-        roll, pitch = _POSITION_EULER_DEG[position]
+        roll, pitch = POSITION_EULER_DEG[position]
     except KeyError:
         raise ValueError(f"{position!r} is not one of the six accelerometer positions") from None
     return qm.from_euler(math.radians(roll), math.radians(pitch), heading_rad)
