@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 from bridge import __version__
 from bridge.cli_remote import add_remote_parsers, cmd_remote
 from bridge.cli_run import EXIT_FAILURE, EXIT_USAGE, add_run_parser, cmd_run, positive_float
+from bridge.cli_tui import add_tui_parser, cmd_tui
 
 if TYPE_CHECKING:
     pass
@@ -76,21 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     heading.add_argument("--timeout", type=positive_float, default=5.0, help="seconds to wait")
 
-    tui = sub.add_parser(
-        "tui",
-        help="live terminal monitor of a running bridge",
-        description="A terminal UI that shows what a running bridge publishes (attitude, IMU, "
-        "health, message rates, STATUSTEXT) and can reset its estimator. It is a MAVLink client "
-        "like any ground station.",
-        epilog=HEADING_EPILOG.replace("imu-bridge heading", "imu-bridge tui"),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    tui.add_argument(
-        "--connect",
-        default="udpin:127.0.0.1:14550",
-        metavar="URL",
-        help="where to reach the bridge (default udpin:127.0.0.1:14550)",
-    )
+    add_tui_parser(sub, HEADING_EPILOG.replace("imu-bridge heading", "imu-bridge tui"))
     firmware = sub.add_parser(
         "firmware",
         help="build the Arduino firmware and its simulation harness, or show where they are",
@@ -140,18 +127,6 @@ def cmd_heading(args: argparse.Namespace) -> int:
         print(f"{math.degrees(heading) % 360.0:.1f}")
     else:
         print(f"{heading:.4f}")
-    return 0
-
-
-def cmd_tui(args: argparse.Namespace) -> int:
-    from bridge.mavlink.endpoint import EndpointError
-    from tui.app import run_monitor
-
-    try:
-        run_monitor(args.connect)
-    except EndpointError as exc:
-        print(f"imu-bridge: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
     return 0
 
 
