@@ -183,7 +183,7 @@ class ControlPlane:
         p.endpoint.calibration_update(progress)
         if progress.message:
             log.info("%s calibration: %s", progress.kind.value, progress.message)
-        if progress.finished:
+        if progress.finished and not progress.awaiting_accept:  # a result to accept stays
             self.session = None
             if progress.state is CalibrationState.FAILED:
                 reason = progress.failure.value

@@ -172,7 +172,10 @@ def test_six_positions_confirmed_as_qgroundcontrol_does(bridge) -> None:
             confirmed = len(prompts)
         station.read(0.2)
     assert station.positions[-1] == DIALECT.ACCELCAL_VEHICLE_POS_SUCCESS, station.texts[-5:]
-    station.until("success text", lambda: "Calibration successful" in station.texts)
+    station.until(
+        "success text",
+        lambda: any(t.startswith("Calibration successful: residual") for t in station.texts),
+    )
     check_accelerometer(station)
     assert "accel" in (folder / "calibration.toml").read_text()
 

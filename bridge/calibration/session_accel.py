@@ -153,7 +153,7 @@ class SixPositionSession(CalibrationSession):
         offset = np.array(fit.offset_mps2)
         level = symmetric(fit.scale, fit.offdiag) @ (self._means[AccelPosition.LEVEL] - offset)
         roll, pitch = level_trim(level)
-        message = SUCCESS_TEXT
+        message = f"{SUCCESS_TEXT}: residual {fit.residual_mps2:.4f} m/s^2"
         if max(abs(roll), abs(pitch)) > TRIM_MAX_RAD:
             message += (
                 f" (level trim not set: the level position was "

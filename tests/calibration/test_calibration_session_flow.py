@@ -158,7 +158,10 @@ def test_the_six_positions_end_with_ardupilots_success_text_and_position() -> No
     run_six_position(op)
     seen = list(dict.fromkeys((p.position, p.message) for p in op.reports))
     assert session.progress.position is AccelPosition.SUCCESS
-    assert session.progress.message == "Calibration successful"
+    # ArduPilot's words first (ground stations match them), then the fit's residual.
+    assert session.progress.message.startswith("Calibration successful: residual ")
+    assert session.accel_fit is not None
+    assert f"{session.accel_fit.residual_mps2:.4f} m/s^2" in session.progress.message
     prompts = [m for _, m in seen if m.startswith("Place vehicle")]
     assert prompts[0] == "Place vehicle level and press any key."
     assert prompts[-1] == "Place vehicle on its BACK and press any key."
