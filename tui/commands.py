@@ -3,7 +3,9 @@
 A command is pending until its COMMAND_ACK arrives. Without one it is resent after
 ``command_timeout_s`` with ``confirmation`` counting the resends (as MAVLink asks, so the
 vehicle can tell a repeat from a new command), at most ``command_attempts`` sends in all, then
-reported as unanswered. MAV_RESULT_IN_PROGRESS restarts the wait instead of ending it. One
+reported as unanswered. MAV_RESULT_IN_PROGRESS means the vehicle has it and is working (a gyro
+calibration, say): it is never resent after that, and the final answer is awaited for up to
+``command_in_progress_timeout_s`` since the last IN_PROGRESS. One
 command of each MAV_CMD is pending at a time: sending it again replaces the older one.
 """
 
@@ -36,6 +38,8 @@ class PendingCommand:
     target: tuple[int, int]
     sent_s: float
     attempts: int
+    in_progress: bool = False
+    """An IN_PROGRESS answer came: the vehicle has it; wait for the final one, never resend."""
 
 
 def command_long_params(params: Sequence[float]) -> tuple[float, ...]:
@@ -61,6 +65,7 @@ class CommandTracker:
     def __init__(self, settings: ClientSettings, log: EventLog):
         self._timeout_s = settings.command_timeout_s
         self._attempts = settings.command_attempts
+        self._in_progress_timeout_s = settings.command_in_progress_timeout_s
         self._identity = settings.identity
         self._log = log
         self._pending: dict[int, PendingCommand] = {}
@@ -81,30 +86,45 @@ class CommandTracker:
         )
         return pending
 
-    def acknowledged(self, msg: Any, source: tuple[int, int], now_s: float) -> None:
+    def acknowledged(
+        self, msg: Any, source: tuple[int, int], now_s: float
+    ) -> tuple[PendingCommand, int] | None:
         """Take a COMMAND_ACK from ``source``; answers to another ground station, or to a
-        command not pending for that vehicle, are ignored."""
+        command not pending for that vehicle, are ignored. Returns the command it finished
+        with its MAV_RESULT (None if it finished none)."""
         target = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
         ours = self._identity
         if target[0] not in (0, ours[0]) or target[1] not in (0, ours[1]):
-            return  # an answer to another ground station
+            return None  # an answer to another ground station
         pending = self._pending.get(int(msg.command))
         if pending is None or pending.target != source:
-            return
+            return None
         result = int(msg.result)
         if result == MAV_RESULT_IN_PROGRESS:
             pending.sent_s = now_s  # still working: keep waiting, do not resend
-            self._log.append(SEVERITY_INFO, f"{pending.label}: in progress ({msg.progress} %)")
-            return
+            if not pending.in_progress:  # the vehicle may repeat it: say it once
+                self._log.append(SEVERITY_INFO, f"{pending.label}: in progress")
+            pending.in_progress = True
+            return None
         del self._pending[pending.command]
         severity = SEVERITY_INFO if result == MAV_RESULT_ACCEPTED else SEVERITY_WARNING
         self._log.append(severity, f"{pending.label}: COMMAND_ACK {result_name(result)}")
+        return pending, result
 
     def due(self, now_s: float) -> list[tuple[PendingCommand, int]]:
         """The commands to resend now with their confirmation numbers; those out of attempts
         are dropped and reported."""
         resend: list[tuple[PendingCommand, int]] = []
         for command, pending in list(self._pending.items()):
+            if pending.in_progress:
+                if now_s - pending.sent_s >= self._in_progress_timeout_s:
+                    del self._pending[command]
+                    self._log.append(
+                        SEVERITY_WARNING,
+                        f"{pending.label}: in progress, but no final COMMAND_ACK within "
+                        f"{self._in_progress_timeout_s:g} s",
+                    )
+                continue
             if now_s - pending.sent_s < self._timeout_s:
                 continue
             if pending.attempts >= self._attempts:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from tui.mavlink_names import SEVERITY_ERROR
@@ -36,13 +37,15 @@ class EventLog:
     that keeps failing the same way does not flood the log.
     """
 
-    def __init__(self, size: int):
+    def __init__(self, size: int, wall_clock: Callable[[], float] = time.time):
+        """``wall_clock``: UNIX seconds for the entries' time of day (injected by tests)."""
+        self._wall_clock = wall_clock
         self._entries: deque[LogEntry] = deque(maxlen=size)
         self._next_index = 0
         self.last_error: str | None = None
 
     def append(self, severity: int, text: str, origin: str = ORIGIN_MONITOR) -> None:
-        self._entries.append(LogEntry(self._next_index, time.time(), severity, text, origin))
+        self._entries.append(LogEntry(self._next_index, self._wall_clock(), severity, text, origin))
         self._next_index += 1
 
     def error(self, text: str) -> None:

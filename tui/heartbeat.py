@@ -25,18 +25,22 @@ class HeartbeatWatch:
     Not thread-safe: the client calls it with its state lock held.
     """
 
-    def __init__(self, timeout_s: float, log: EventLog):
+    def __init__(self, timeout_s: float, log: EventLog, start_s: float = 0.0):
         self._timeout_s = timeout_s
         self._log = log
         self.vehicle: tuple[int, int] | None = None
         """(system, component) of the latest non-GCS HEARTBEAT's sender; None before one."""
         self._heartbeat_s: float | None = None
         self._lost_logged = False
+        self._start_s = start_s
+        self._connected_s = start_s
+        """When heartbeats started (again): the first one, or the first after a loss."""
 
     def seen(self, msg: Any, source: tuple[int, int], now_s: float) -> None:
         """Take a HEARTBEAT from ``source`` received at ``now_s``."""
         if msg.type == MAV_TYPE_GCS:
             return
+        self.check(now_s)  # a loss not logged yet (the timed check runs later) comes first
         if self.vehicle is not None and self.vehicle != source:
             self._log.append(
                 SEVERITY_WARNING,
@@ -45,6 +49,8 @@ class HeartbeatWatch:
             )
         if self.vehicle is None or self._lost_logged:
             self._log.append(SEVERITY_INFO, f"bridge heartbeat from {source[0]}/{source[1]}")
+        if self.vehicle is None or self.lost(now_s):
+            self._connected_s = now_s
         self.vehicle = source
         self._heartbeat_s = now_s
         self._lost_logged = False
@@ -56,6 +62,22 @@ class HeartbeatWatch:
     def lost(self, now_s: float) -> bool:
         age = self.age_s(now_s)
         return age is not None and age > self._timeout_s
+
+    def started(self, now_s: float) -> None:
+        """The client started listening at ``now_s``: "waiting" counts from here."""
+        self._start_s = now_s
+        if self._heartbeat_s is None:
+            self._connected_s = now_s
+
+    def state(self, now_s: float) -> tuple[str, float]:
+        """(link state, seconds in it): "waiting" since the client started until the first
+        HEARTBEAT, "connected" since the first one (or the first after a loss), "lost" since
+        the moment the latest became overdue (its arrival + the timeout)."""
+        if self._heartbeat_s is None:
+            return "waiting", max(0.0, now_s - self._start_s)
+        if self.lost(now_s):
+            return "lost", max(0.0, now_s - (self._heartbeat_s + self._timeout_s))
+        return "connected", max(0.0, now_s - self._connected_s)
 
     def check(self, now_s: float) -> None:
         """Log the loss of the vehicle's HEARTBEAT once, when it becomes overdue."""

@@ -26,6 +26,10 @@ class RateMeter:
         self._times.append(time_s)
         self._prune(time_s)
 
+    def reset(self) -> None:
+        """Forget every arrival (the stream restarted: its old arrivals say nothing now)."""
+        self._times.clear()
+
     def rate_hz(self, now_s: float) -> float:
         self._prune(now_s)
         n = len(self._times)

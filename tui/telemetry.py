@@ -8,15 +8,17 @@ leisure while the reader thread goes on.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
 from tui.event_log import EventLog
 from tui.heartbeat import HeartbeatWatch
+from tui.link_watch import LinkWatch
 from tui.rate_meter import RateMeter
 from tui.settings import ClientSettings
+from tui.stream_rates import interval_reply
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,11 @@ class LinkSnapshot:
     sender, or None before the first. ``heartbeat_age_s`` is None until then.
     ``rates_hz``/``counts`` are per message type. ``packets_received`` counts decoded messages,
     ``bad_packets`` undecodable input, ``receive_errors`` I/O errors while reading.
+
+    Staleness: every value in ``latest``/``named_floats`` is as old as ``message_age_s`` of its
+    type says (the client's clock, so it keeps growing while the link is lost and is not
+    reset by a bridge restart); ``link_state`` says whether anything is live at all, and
+    ``is_fresh`` combines the two.
     """
 
     url: str
@@ -59,6 +66,28 @@ class LinkSnapshot:
     last_error: str | None = None
     message_ids: Mapping[str, int] = field(default_factory=dict)
     named_ints: Mapping[str, NamedInt] = field(default_factory=dict)
+    link_state: str = "waiting"
+    """"waiting" (no bridge heartbeat yet), "connected", or "lost" (heartbeats stopped)."""
+    link_state_age_s: float = 0.0
+    """Seconds since the link entered ``link_state`` (for "lost 12 s ago")."""
+    restarts: int = 0
+    """Bridge restarts noticed (its time_boot_ms went back)."""
+    restart_age_s: float | None = None
+    """Seconds since the latest restart was noticed; None if none was."""
+    duplicate_vehicle: str | None = None
+    """Why the client thinks two senders share the bridge's ids (None: it does not)."""
+    packet_loss_pct: float | None = None
+    """MAVLink packets lost from the bridge, % over ``ClientSettings.packet_loss_window_s``,
+    from its sequence numbers; None before there are enough packets to tell."""
+    message_intervals_us: Mapping[str, int] = field(default_factory=dict)
+    """Per message type, the interval the bridge last reported in a MESSAGE_INTERVAL (answer
+    to GET_MESSAGE_INTERVAL): -1 stopped, 0 not available, else microseconds."""
+
+    def is_fresh(self, kind: str, max_age_s: float) -> bool:
+        """True when the link is connected and a ``kind`` message arrived within
+        ``max_age_s`` seconds: its values in ``latest`` are live, not the last known ones."""
+        age = self.message_age_s.get(kind)
+        return self.link_state == "connected" and age is not None and age <= max_age_s
 
 
 @dataclass
@@ -74,10 +103,12 @@ class Telemetry:
     Times are the client's monotonic clock in seconds.
     """
 
-    def __init__(self, settings: ClientSettings, log: EventLog):
+    def __init__(self, settings: ClientSettings, log: EventLog, start_s: float = 0.0):
         self._rate_window_s = settings.rate_window_s
         self._log = log
-        self.heartbeat = HeartbeatWatch(settings.heartbeat_timeout_s, log)
+        self.heartbeat = HeartbeatWatch(settings.heartbeat_timeout_s, log, start_s)
+        self.link = LinkWatch(settings, log)
+        self._intervals_us: dict[str, int] = {}
         self._latest: dict[str, Any] = {}
         self._received_s: dict[str, float] = {}
         self._message_ids: dict[str, int] = {}
@@ -92,10 +123,18 @@ class Telemetry:
     def latest(self, kind: str) -> Any | None:
         return self._latest.get(kind)
 
-    def record(self, msg: Any, source: tuple[int, int], now_s: float) -> None:
-        """Take one decoded message from ``source`` (system, component) received at ``now_s``."""
+    def record(
+        self,
+        msg: Any,
+        source: tuple[int, int],
+        now_s: float,
+        address: Hashable | None = None,
+    ) -> None:
+        """Take one decoded message from ``source`` (system, component) received at ``now_s``
+        from ``address`` (the UDP peer; None when the link has no addresses)."""
         kind = msg.get_type()
         self.packets_received += 1
+        self.link.seen(msg, kind, source, address, now_s)
         self._latest[kind] = msg
         self._received_s[kind] = now_s
         self._message_ids.setdefault(kind, msg.get_msgId())
@@ -111,13 +150,27 @@ class Telemetry:
         elif kind == "NAMED_VALUE_INT":
             record = _NamedIntRecord(int(msg.value), int(msg.time_boot_ms), now_s)
             self._named_ints[str(msg.name)] = record
+        elif kind == "MESSAGE_INTERVAL":
+            name, interval_us = interval_reply(msg)
+            self._intervals_us[name] = interval_us
+
+    def check(self, now_s: float) -> None:
+        """The timed checks (the reader thread calls this after every read): a lost heartbeat,
+        duplicate senders, restarts; a restart resets the rates (their windows mix two runs)."""
+        self.heartbeat.check(now_s)
+        if self.link.check(now_s):
+            for meter in self._rates.values():
+                meter.reset()
 
     def snapshot(self, url: str, running: bool, now_s: float) -> LinkSnapshot:
         age = self.heartbeat.age_s(now_s)
+        vehicle = self.heartbeat.vehicle
+        link_state, link_state_age_s = self.heartbeat.state(now_s)
+        restart_s = self.link.restart_s
         return LinkSnapshot(
             url=url,
             running=running,
-            vehicle=self.heartbeat.vehicle,
+            vehicle=vehicle,
             heartbeat_age_s=age,
             heartbeat_lost=self.heartbeat.lost(now_s),
             latest=MappingProxyType(dict(self._latest)),
@@ -140,4 +193,11 @@ class Telemetry:
                     for name, r in self._named_ints.items()
                 }
             ),
+            link_state=link_state,
+            link_state_age_s=link_state_age_s,
+            restarts=self.link.restart_count,
+            restart_age_s=None if restart_s is None else now_s - restart_s,
+            duplicate_vehicle=self.link.duplicate_vehicle(vehicle),
+            packet_loss_pct=self.link.packet_loss_pct(vehicle, now_s),
+            message_intervals_us=MappingProxyType(dict(self._intervals_us)),
         )

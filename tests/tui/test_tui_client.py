@@ -269,3 +269,38 @@ def test_log_since_pages_on_the_index_and_is_bounded():
     assert [e.index for e in entries] == [2, 3, 4]
     assert [e.text for e in client.log_since(4)] == ["note 4"]
     assert all(isinstance(e, LogEntry) and e.origin == "monitor" for e in entries)
+
+
+def test_in_progress_stops_the_resends_and_waits_for_the_final_answer():
+    """A gyro calibration: IN_PROGRESS at once, the final ACK seconds later."""
+    from tui.commands import CommandTracker
+    from tui.event_log import EventLog
+
+    dialect = mavutil.mavlink
+    settings = ClientSettings(command_timeout_s=1.0, command_in_progress_timeout_s=30.0)
+    log = EventLog(50)
+    tracker = CommandTracker(settings, log)
+    command = dialect.MAV_CMD_PREFLIGHT_CALIBRATION
+    tracker.start("gyro", command, (1, 0, 0, 0, 0, 0, 0), (1, 1), now_s=0.0)
+
+    def ack(result: int):
+        msg = dialect.MAVLink_command_ack_message(command, result, 0, 0, 255, 190)
+        return tracker.acknowledged(msg, (1, 1), now_s)
+
+    now_s = 0.1
+    assert ack(dialect.MAV_RESULT_IN_PROGRESS) is None
+    assert ack(dialect.MAV_RESULT_IN_PROGRESS) is None  # repeated: said once
+    assert tracker.due(20.0) == []  # never resent while the vehicle works on it
+    now_s = 20.0
+    finished = ack(dialect.MAV_RESULT_ACCEPTED)
+    assert finished is not None and finished[1] == dialect.MAV_RESULT_ACCEPTED
+    lines = [e.text for e in log.since(0)]
+    assert lines.count("gyro: in progress") == 1
+    assert not any("no COMMAND_ACK" in line or "no final" in line for line in lines)
+
+    tracker.start("gyro", command, (1, 0, 0, 0, 0, 0, 0), (1, 1), now_s=100.0)
+    now_s = 100.1
+    ack(dialect.MAV_RESULT_IN_PROGRESS)
+    assert tracker.due(129.0) == []
+    assert tracker.due(130.2) == []
+    assert "gyro: in progress, but no final COMMAND_ACK within 30 s" in log.since(0)[-1].text
