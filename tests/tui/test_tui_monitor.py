@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 import socket
 
 import pytest
-from textual.widgets import Label, Sparkline
 from tui_testkit import (
     ACCEL_MPS2,
     GYRO_DEG_S,
@@ -23,8 +21,6 @@ from tui_testkit import (
     YAW_DEG,
     BridgeThread,
     free_udp_port,
-    make_estimate,
-    make_sample,
     run,
     screen_text,
     wait_until,
@@ -34,15 +30,16 @@ from bridge.mavlink import EndpointError
 from bridge.mavlink.endpoint import ResetEstimator
 from tui.app import MonitorApp, run_monitor
 from tui.client import MavlinkClient
+from tui.screens.confirm import ConfirmScreen
 from tui.settings import ClientSettings
 from tui.widgets.attitude import AttitudePanel
+from tui.widgets.odometry import PositionReadout
 from tui.widgets.rate_table import RateTable
 from tui.widgets.readouts import (
     NO_HEARTBEAT_TEXT,
     HealthReadout,
     ImuReadout,
     LinkReadout,
-    PositionReadout,
 )
 from tui.widgets.status_log import StatusLog
 
@@ -101,13 +98,18 @@ def test_monitor_shows_what_the_bridge_publishes():
         assert line_of(health, "accel").split() == ["accel", "present", "healthy"]
         assert line_of(health, "mag").split() == ["mag", "present", "UNHEALTHY"]
         assert line_of(health, "AHRS").split() == ["AHRS", "present", "healthy"]
-        assert line_of(health, "comm").split() == ["comm", "errors", "7", "drop", "1.25", "%"]
+        assert line_of(health, "device link").split() == [
+            "device", "link", "frame", "errors", "7", "lost", "samples", "1.25", "%"
+        ]  # fmt: skip
 
         for label, angle, rate in zip(
-            ("roll", "pitch", "yaw"), (ROLL_DEG, PITCH_DEG, YAW_DEG), RATES_DEG_S, strict=True
+            ("roll", "pitch", "heading"),
+            (ROLL_DEG, PITCH_DEG, YAW_DEG % 360.0),
+            RATES_DEG_S,
+            strict=True,
         ):
             assert numbers(attitude, label) == pytest.approx([angle, rate], abs=0.006), label
-        assert numbers(attitude, "mag heading") == pytest.approx([HEADING_DEG], abs=0.06)
+        assert numbers(attitude, "mag hdg") == pytest.approx([HEADING_DEG], abs=0.006)
 
         accel_norm = math.sqrt(sum(v * v for v in ACCEL_MPS2))
         assert numbers(imu, "accel") == pytest.approx([*ACCEL_MPS2, accel_norm], abs=6e-4)
@@ -116,8 +118,9 @@ def test_monitor_shows_what_the_bridge_publishes():
         assert numbers(imu, "mag") == pytest.approx([*MAG_UT, mag_norm], abs=0.006)
         assert numbers(imu, "temp") == pytest.approx([TEMPERATURE_C], abs=0.006)
 
-        assert numbers(position, "position") == pytest.approx(POSITION_M, abs=6e-4)
-        assert numbers(position, "velocity") == pytest.approx(VELOCITY_MPS, abs=6e-4)
+        assert numbers(position, "position NED") == pytest.approx(POSITION_M, abs=6e-4)
+        assert numbers(position, "velocity NED") == pytest.approx(VELOCITY_MPS, abs=6e-4)
+        assert "unknown (no covariance sent)" in position
 
     run(scenario())
 
@@ -148,12 +151,14 @@ def test_rates_table_lists_every_stream_with_its_rate():
                     ),
                     timeout_s=4.0,
                 )
-                # No await in between: no timer refresh, and the client's rates of this same
-                # moment (they move by about one arrival in the time this takes).
-                app.screen.refresh_view()
-                shown = rows()
-                measured = client.snapshot()
+                await pilot.press("6")  # the messages panel, below the others at this size
+                await wait_until(pilot, lambda: "messages (6)" in screen_text(app))
                 text = screen_text(app)
+                # The table refreshes once a second; shown here from the client's rates of
+                # this same moment, so the two can be compared.
+                measured = client.snapshot()
+                table.show(measured)
+                shown = rows()
 
         configured_hz = {
             "ATTITUDE": ("30", 50.0),
@@ -167,11 +172,9 @@ def test_rates_table_lists_every_stream_with_its_rate():
         for kind, (msg_id, rate_hz) in configured_hz.items():
             _, shown_id, shown_rate, count = shown[kind]
             assert shown_id == msg_id, kind
-            assert float(shown_rate) == pytest.approx(
-                measured.rates_hz[kind], rel=0.05, abs=0.06
-            ), kind
+            assert float(shown_rate) == pytest.approx(measured.rates_hz[kind], abs=0.051), kind
             assert 0.0 < float(shown_rate) <= 1.25 * rate_hz, kind
-            assert 2 <= int(count) <= measured.counts[kind], kind
+            assert 2 <= int(count) == measured.counts[kind], kind
         # The clock-driven streams keep their rate under load (a 1 Hz stream is late by a
         # fraction of its period at worst); the sample-driven ones share one schedule.
         for kind in ("HEARTBEAT", "SYS_STATUS"):
@@ -180,36 +183,7 @@ def test_rates_table_lists_every_stream_with_its_rate():
         for kind in ("ATTITUDE_QUATERNION", "HIGHRES_IMU", "SCALED_IMU"):
             assert float(shown[kind][2]) == pytest.approx(attitude_hz, rel=0.1), kind
         assert "RAW_IMU" not in shown  # the hand-made samples carry no raw record
-        assert "message rates" in text and "ATTITUDE" in text
-
-    run(scenario())
-
-
-def test_sparklines_follow_roll_and_pitch():
-    def moving(t: float):
-        # Roll ramps at 20 deg/s, pitch at -10 deg/s: every refresh sees a new attitude.
-        est = make_estimate(t, roll_deg=20.0 * t, pitch_deg=-10.0 * t)
-        return make_sample(t), est
-
-    async def scenario() -> None:
-        port = free_udp_port()
-        url = f"udpin:127.0.0.1:{port}"
-        with MavlinkClient(url) as client, BridgeThread(port, values=moving):
-            app = MonitorApp(url, client)
-            async with app.run_test(size=SIZE) as pilot:
-                panel = app.screen.query_one(AttitudePanel)
-                await wait_until(pilot, lambda: len(panel.roll_history_deg) >= 5)
-                roll = panel.roll_history_deg
-                pitch = panel.pitch_history_deg
-                roll_spark = list(app.screen.query_one("#roll-spark", Sparkline).data or [])
-                pitch_spark = list(app.screen.query_one("#pitch-spark", Sparkline).data or [])
-                roll_range = str(app.screen.query_one("#roll-range", Label).content)
-
-        assert roll_spark == pytest.approx(roll)
-        assert pitch_spark == pytest.approx(pitch)
-        assert all(b > a for a, b in itertools.pairwise(roll))  # ramping up
-        assert all(b < a for a, b in itertools.pairwise(pitch))  # ramping down
-        assert roll_range == f"{min(roll):.1f} .. {max(roll):.1f} deg"
+        assert "messages (6)" in text and "ATTITUDE" in text
 
     run(scenario())
 
@@ -225,13 +199,15 @@ def test_r_resets_the_estimator_and_the_ack_shows_in_the_log():
                 link = app.screen.query_one(LinkReadout)
                 await wait_until(pilot, lambda: "system 1, component 1" in link.text)
                 await pilot.press("r")
+                await wait_until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+                await pilot.press("y")
                 await wait_until(pilot, lambda: "reset: COMMAND_ACK ACCEPTED" in flat(log.text))
                 await wait_until(pilot, lambda: bridge.requests != [])
                 requests = bridge.requests
                 footer = screen_text(app).splitlines()[-1]
 
         assert len(requests) == 1 and isinstance(requests[0], ResetEstimator)
-        assert "r Reset estimator" in footer and "q Quit" in footer
+        assert "r Reset est." in footer and "q Quit" in footer
 
     run(scenario())
 
@@ -272,8 +248,8 @@ def test_without_a_bridge_the_monitor_says_so_and_r_explains():
             await pilot.pause(0.3)
             link = app.screen.query_one(LinkReadout).text
             text = screen_text(app)
-            await pilot.press("r")
             log = app.screen.query_one(StatusLog)
+            await pilot.press("r", "y")
             await wait_until(pilot, lambda: "reset: not sent" in flat(log.text))
             imu = app.screen.query_one(ImuReadout).text
         assert NO_HEARTBEAT_TEXT in link
@@ -296,7 +272,7 @@ def test_a_lost_bridge_shows_on_the_link_panel():
                 with BridgeThread(port):
                     await wait_until(pilot, lambda: "ACTIVE" in link.text)
                 await wait_until(pilot, lambda: "LOST: last one" in link.text)
-                assert "ACTIVE (last known)" in link.text
+                assert "last known ACTIVE" in link.text
                 log = app.screen.query_one(StatusLog)
                 await wait_until(pilot, lambda: "bridge heartbeat lost" in flat(log.text))
 

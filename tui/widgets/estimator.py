@@ -9,7 +9,7 @@ from __future__ import annotations
 from tui.estimator_state import EST_FLAGS_NAME, EstimatorState, estimator_state
 from tui.telemetry import LinkSnapshot
 from tui.widgets.format import STYLE_DIM, STYLE_WARNING, Line
-from tui.widgets.readouts import STALE_AFTER_S, Readout
+from tui.widgets.readouts import STALE_AFTER_S, Readout, is_stale
 
 UNKNOWN = "unknown"
 LABELS = ("estimator ", "motion    ", "compass   ", "heading   ", "flags     ")
@@ -56,4 +56,4 @@ class EstimatorReadout(Readout):
         super().__init__("estimator state", id=id, classes=classes)
 
     def show(self, snapshot: LinkSnapshot) -> None:
-        self.show_lines(estimator_lines(snapshot), estimator_subtitle(snapshot))
+        self.show_lines(estimator_lines(snapshot), estimator_subtitle(snapshot), is_stale(snapshot))

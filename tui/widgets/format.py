@@ -35,6 +35,9 @@ STYLE_DIM = "dim"
 STYLE_WARNING = "bold black on yellow"
 """A condition the user should act on, highlighted so it is seen at a glance."""
 STYLE_LABEL = "bold"
+STYLE_STALE = "dim strike"
+"""Every value shown while the link is lost: visibly old, not to be read as live."""
+STALE_MARK = "STALE"
 
 
 def num(value: float | None, width: int = 8, decimals: int = 2) -> str:
@@ -67,3 +70,16 @@ def assemble(lines: Sequence[Line]) -> Content:
             parts.append("\n")
         parts.extend(line)
     return Content.assemble(*parts)
+
+
+def stale(lines: Sequence[Line]) -> list[Line]:
+    """``lines`` with every part in STYLE_STALE (the link is lost: nothing is live)."""
+    out: list[Line] = []
+    for line in lines:
+        out.append([(part if isinstance(part, str) else part[0], STYLE_STALE) for part in line])
+    return out
+
+
+def line_key(lines: Sequence[Line]) -> tuple[tuple[Part, ...], ...]:
+    """A hashable copy of ``lines``: a widget redraws only when this changes."""
+    return tuple(tuple(line) for line in lines)

@@ -6,6 +6,7 @@ import time
 from collections import deque
 
 from rich.text import Text
+from textual import events
 from textual.widgets import RichLog
 
 from tui.event_log import LogEntry
@@ -49,10 +50,11 @@ class StatusLog(RichLog):
             markup=False,
             highlight=False,
         )
-        self.border_title = "log (STATUSTEXT and monitor notes)"
+        self.border_title = "log: STATUSTEXT and monitor notes (7)"
         self.next_index = 0
         """Index of the next entry to show (``MavlinkClient.log_since`` pages on it)."""
         self.entries: deque[LogEntry] = deque(maxlen=MAX_LINES)
+        self._wrapped_width = 0
 
     def add(self, entries: list[LogEntry]) -> None:
         for entry in entries:
@@ -61,6 +63,18 @@ class StatusLog(RichLog):
             self.write(log_line(entry))
             self.entries.append(entry)
             self.next_index = entry.index + 1
+
+    def on_resize(self, event: events.Resize) -> None:
+        """Wrap every kept line again at the new width (RichLog keeps lines as wrapped when
+        written, so without this the log keeps the width it had)."""
+        width = self.scrollable_content_region.width
+        if width == self._wrapped_width or not self.entries:
+            self._wrapped_width = width
+            return
+        self._wrapped_width = width
+        self.clear()
+        for entry in self.entries:
+            self.write(log_line(entry))
 
     @property
     def text(self) -> str:
