@@ -103,8 +103,17 @@ def ack(command: int, result: int) -> Any:
     return M.MAVLink_command_ack_message(command, result, 0, 0, *TARGET)
 
 
-def text(words: str, severity: int = M.MAV_SEVERITY_INFO) -> Any:
-    return M.MAVLink_statustext_message(severity, words.encode(), 0, 0)
+_text_ids = iter(range(1, 65536))
+
+
+def text(words: str, severity: int = M.MAV_SEVERITY_INFO) -> list[Any]:
+    """STATUSTEXT as the bridge sends it: 50-byte chunks sharing an id when it is longer."""
+    data = words.encode()
+    if len(data) <= 50:
+        return [M.MAVLink_statustext_message(severity, data, 0, 0)]
+    ident = next(_text_ids)
+    chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
+    return [M.MAVLink_statustext_message(severity, c, ident, n) for n, c in enumerate(chunks)]
 
 
 def position_request(position: int) -> Any:
@@ -119,7 +128,7 @@ def test_gyro_calibration_in_progress(snap_compare) -> None:
     def story() -> Iterator[Any]:
         yield calibrating_heartbeat()
         yield ack(M.MAV_CMD_PREFLIGHT_CALIBRATION, M.MAV_RESULT_IN_PROGRESS)
-        yield text("Gyro calibration: keep the vehicle still")
+        yield from text("Gyro calibration: keep the vehicle still")
 
     scene = calibration_scene(app, clock, "g", story)
     assert snap_compare(app, terminal_size=(100, 36), run_before=scene)
@@ -136,7 +145,7 @@ def test_six_positions_at_the_third(snap_compare) -> None:
             (2, "on its LEFT side"),
             (3, "on its RIGHT side"),
         ):
-            yield text(f"Place vehicle {words} and press any key.", M.MAV_SEVERITY_CRITICAL)
+            yield from text(f"Place vehicle {words} and press any key.", M.MAV_SEVERITY_CRITICAL)
             yield position_request(position)
 
     scene = calibration_scene(app, clock, "a", story)
@@ -187,7 +196,31 @@ def test_compass_result_waiting_for_accept(snap_compare) -> None:
             0,
             0.0,
         )
-        yield text("Calibration successful: fitness 5.3 mGauss, field 48.2 uT")
+        yield from text("Calibration successful: fitness 5.3 mGauss, field 48.2 uT")
 
     scene = calibration_scene(app, clock, "m", story)
+    assert snap_compare(app, terminal_size=(100, 36), run_before=scene)
+
+
+def test_level_calibration_in_progress(snap_compare) -> None:
+    app, clock = seeded_app()
+
+    def story() -> Iterator[Any]:
+        yield calibrating_heartbeat()
+        yield ack(M.MAV_CMD_PREFLIGHT_CALIBRATION, M.MAV_RESULT_IN_PROGRESS)
+
+    scene = calibration_scene(app, clock, "l", story)
+    assert snap_compare(app, terminal_size=(100, 36), run_before=scene)
+
+
+def test_gyro_scale_at_the_second_axis(snap_compare) -> None:
+    app, clock = seeded_app()
+
+    def story() -> Iterator[Any]:
+        yield calibrating_heartbeat()
+        yield ack(M.MAV_CMD_USER_1, M.MAV_RESULT_ACCEPTED)
+        yield from text("Turn the vehicle 1 full turn about its X axis and put it back.")
+        yield from text("Turn the vehicle 1 full turn about its Y axis and put it back.")
+
+    scene = calibration_scene(app, clock, "t", story)
     assert snap_compare(app, terminal_size=(100, 36), run_before=scene)
