@@ -7,11 +7,15 @@ time and counting: a loaded machine delivers the same messages, later.
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +27,7 @@ from bridge.settings import PipelineSettings
 from bridge.sim.arduino import SimulatedArduino
 from bridge.source_factory import SourceSettings, open_source
 
+REPO = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 30.0
 """Bound on any wait for the bridge, in wall-clock seconds: far longer than a loaded machine
 needs, so it only ends a test that hangs."""
@@ -156,3 +161,36 @@ def simulated_bridge(
     settings = PipelineSettings(endpoint=EndpointSettings(outputs=outputs))
     bridge = RunningBridge(Pipeline(opened.source, settings, clock=clock)).start()
     return sim, listener, bridge
+
+
+@contextmanager
+def cli_bridge(folder: Path, port: int, *extra: str) -> Iterator[subprocess.Popen[str]]:
+    """``imu-bridge run --sim`` as a user starts it, on the never-calibrated simulated device (no
+    first-start calibration), its config (empty) and calibration files in ``folder``, sending to
+    127.0.0.1:``port``. Stopped at the end, which must be clean (its stderr otherwise)."""
+    config = folder / "config.toml"
+    if not config.exists():
+        config.write_text("")
+    cmd = [
+        sys.executable,
+        "-m",
+        "bridge.cli",
+        "run",
+        "--sim",
+        "--no-first-calibration",
+        "--config",
+        str(config),
+        "--calibration",
+        str(folder / "calibration.toml"),
+        "--out",
+        f"udpout:127.0.0.1:{port}",
+        "--quiet",
+        *extra,
+    ]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode in (0, -15), err

@@ -11,21 +11,16 @@ the results are compared with those errors, rotated into the body frame, here in
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from bridge_harness import free_udp_port
+from bridge_harness import cli_bridge, free_udp_port
 
 from bridge.mavlink import mavutil
 from bridge.rotations import DEFAULT_BOARD_ORIENTATION, rotation_matrix
 from bridge.sim.sensor import DEFAULT_DEVICE_ERRORS
 
-REPO = Path(__file__).resolve().parents[1]
 DIALECT = mavutil.mavlink
 PREFLIGHT = DIALECT.MAV_CMD_PREFLIGHT_CALIBRATION
 VEHICLE_POS = DIALECT.MAV_CMD_ACCELCAL_VEHICLE_POS
@@ -113,31 +108,12 @@ def bridge(tmp_path_factory):
     folder = tmp_path_factory.mktemp("calibration")
     port = free_udp_port()
     station = GroundStation(port)
-    cmd = [
-        sys.executable,
-        "-m",
-        "bridge.cli",
-        "run",
-        "--sim",
-        "--no-first-calibration",
-        "--config",
-        str(folder / "config.toml"),
-        "--calibration",
-        str(folder / "calibration.toml"),
-        "--out",
-        f"udpout:127.0.0.1:{port}",
-        "--quiet",
-    ]
-    (folder / "config.toml").write_text("")
-    proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
     try:
-        station.until("HEARTBEAT", lambda: "HEARTBEAT" in station.last, timeout_s=30.0)
-        yield station, folder
+        with cli_bridge(folder, port):
+            station.until("HEARTBEAT", lambda: "HEARTBEAT" in station.last, timeout_s=30.0)
+            yield station, folder
     finally:
-        proc.terminate()
-        _, err = proc.communicate(timeout=20)
         station.close()
-        assert proc.returncode in (0, -15), err
 
 
 def settle(station: GroundStation, seconds: float = 3.0) -> None:

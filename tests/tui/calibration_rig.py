@@ -5,15 +5,13 @@ sends, and a bare app showing ``CalibrationScreen``; plus readers of what the sc
 from __future__ import annotations
 
 import io
-import os
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from bridge_harness import cli_bridge
 from rich.console import Console
 from textual.app import App
 from tui_testkit import free_udp_port
@@ -21,7 +19,6 @@ from tui_testkit import free_udp_port
 from tui.client import MavlinkClient
 from tui.screens.calibration import CalibrationScreen
 
-REPO = Path(__file__).resolve().parents[2]
 SIZE = (120, 48)
 
 
@@ -30,37 +27,18 @@ def simulated_bridge(folder: Path) -> Iterator[MavlinkClient]:
     """``imu-bridge run --sim`` on the never-calibrated simulated device, sending to a client
     that is started and has seen the bridge's heartbeat."""
     port = free_udp_port()
-    (folder / "config.toml").write_text("")
     client = MavlinkClient(f"udpin:127.0.0.1:{port}")
     client.start()
-    cmd = [
-        sys.executable,
-        "-m",
-        "bridge.cli",
-        "run",
-        "--sim",
-        "--no-first-calibration",
-        "--config",
-        str(folder / "config.toml"),
-        "--calibration",
-        str(folder / "calibration.toml"),
-        "--out",
-        f"udpout:127.0.0.1:{port}",
-        "--quiet",
-    ]
-    proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 30.0
-        while client.vehicle is None:
-            assert proc.poll() is None, proc.communicate()[1]
-            assert time.monotonic() < deadline, "no bridge heartbeat within 30 s"
-            time.sleep(0.05)
-        yield client
+        with cli_bridge(folder, port) as proc:
+            deadline = time.monotonic() + 30.0
+            while client.vehicle is None:
+                assert proc.poll() is None, proc.communicate()[1]
+                assert time.monotonic() < deadline, "no bridge heartbeat within 30 s"
+                time.sleep(0.05)
+            yield client
     finally:
-        proc.terminate()
-        _, err = proc.communicate(timeout=20)
         client.close()
-        assert proc.returncode in (0, -15), err
 
 
 class CalibrationApp(App[None]):

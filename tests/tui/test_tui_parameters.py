@@ -4,13 +4,11 @@ config file), a value stopped before it is sent, and refusals with the bridge's 
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from bridge_harness import cli_bridge
 from textual.app import App
 from textual.widgets import Input, Static
 from tui_testkit import free_udp_port, run, screen_text, wait_for, wait_until
@@ -23,7 +21,6 @@ from tui.screens.parameters import ParametersScreen
 from tui.widgets.param_editor import ParamEditScreen
 from tui.widgets.param_table import ParamTable
 
-REPO = Path(__file__).resolve().parents[2]
 SIZE = (100, 30)
 BRIDGE_WAIT_S = 30.0
 """Bound on the bridge's start and on a list: generous for a loaded machine."""
@@ -34,30 +31,9 @@ ANSWER_WAIT_S = 10.0
 def bridge(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[int, Path]]:
     """The CLI bridge on the simulated device sending to a free port; its files in a folder."""
     folder = tmp_path_factory.mktemp("parameters")
-    (folder / "config.toml").write_text("")
     port = free_udp_port()
-    cmd = [
-        sys.executable,
-        "-m",
-        "bridge.cli",
-        "run",
-        "--sim",
-        "--no-first-calibration",
-        "--config",
-        str(folder / "config.toml"),
-        "--calibration",
-        str(folder / "calibration.toml"),
-        "--out",
-        f"udpout:127.0.0.1:{port}",
-        "--quiet",
-    ]
-    proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
-    try:
+    with cli_bridge(folder, port):
         yield port, folder
-    finally:
-        proc.terminate()
-        _, err = proc.communicate(timeout=20)
-        assert proc.returncode in (0, -15), err
 
 
 class ParamsApp(App[None]):
