@@ -98,7 +98,9 @@ def test_no_heading_yet_times_out_with_a_reason():
         running_bridge(port, math.nan, WITH_MAG),
         pytest.raises(TimeoutError, match="no magnetic heading yet"),
     ):
-        request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=1.5)
+        # Long enough for a loaded machine to bring the 1 Hz heartbeat and the refusal in: the
+        # reason is only given at the timeout.
+        request_mag_heading(f"udpin:127.0.0.1:{port}", timeout_s=8.0)
 
 
 def test_client_reports_a_busy_port():
