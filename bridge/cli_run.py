@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, TextIO
 
 if TYPE_CHECKING:
     from bridge.pipeline import Pipeline
+    from bridge.recording import RunRecording
     from bridge.settings import PipelineSettings
     from bridge.settings_store import SettingsStore
     from bridge.sim.motion import TruthState
@@ -62,6 +63,7 @@ MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1=1 resets the estimator (position a
 
 def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from bridge.fusion.interface import estimator_names
+    from bridge.recording import DEFAULT_MAX_FILE_BYTES
     from bridge.sim.scenarios import SCENARIOS
 
     run = sub.add_parser(
@@ -88,7 +90,9 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "firmware runs the real firmware in simavr on a virtual MPU-9250 (build it first with "
         "`imu-bridge firmware build`)",
     )
-    which.add_argument("--capture", metavar="FILE", help="replay a capture made with --record")
+    which.add_argument(
+        "--capture", metavar="FILE", help="replay a .capture file made with --record, at real time"
+    )
     src.add_argument(
         "--baud", type=int, default=None, help="serial baud rate (default 500000; 115200 for text)"
     )
@@ -99,7 +103,23 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         help="wire format: binary (COBS packets), text (the 2015 report's lines) or auto-detect "
         "(the default)",
     )
-    src.add_argument("--record", metavar="FILE", help="also record the raw device bytes to FILE")
+    rec = run.add_argument_group("recording")
+    rec.add_argument(
+        "--record",
+        metavar="DIR",
+        help="record the run in the folder DIR (created if missing): the raw device bytes "
+        "(imu-bridge-YYYYmmdd-HHMMSS.capture, replayed with --capture FILE) and every MAVLink "
+        "packet sent and received (the same name .tlog, for mavlogdump.py and ground "
+        "stations' log viewers); flushed every second",
+    )
+    rec.add_argument(
+        "--record-max-mb",
+        type=non_negative_float,
+        default=DEFAULT_MAX_FILE_BYTES / 1e6,
+        metavar="MB",
+        help="continue each recorded file in a numbered one (NAME-1.tlog, ...) past MB "
+        f"megabytes (default {DEFAULT_MAX_FILE_BYTES / 1e6:g}; 0: never)",
+    )
     sim = run.add_argument_group("simulator")
     sim.add_argument(
         "--sim-scenario",
@@ -183,6 +203,16 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     run.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
 
 
+def non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
+
+
 def positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -232,7 +262,6 @@ def _source_settings(args: argparse.Namespace, operator_port: int | None) -> Sou
         sim=args.sim,
         fmt=args.format or "auto",
         baud=args.baud,
-        record=args.record,
         sim_scenario=args.sim_scenario,
         sim_seed=args.sim_seed,
         sim_format=args.sim_format,
@@ -240,6 +269,16 @@ def _source_settings(args: argparse.Namespace, operator_port: int | None) -> Sou
         sim_operator_port=operator_port,
         sim_confirm=args.sim_confirm,
     )
+
+
+def _recording(args: argparse.Namespace) -> RunRecording | None:
+    """The run's recording under ``--record DIR`` (its folder created now), else None."""
+    from bridge.recording import RecordingSettings, RunRecording
+
+    if args.record is None:
+        return None
+    max_bytes = round(args.record_max_mb * 1e6) or None
+    return RunRecording(RecordingSettings(Path(args.record), max_file_bytes=max_bytes))
 
 
 def _open_store(args: argparse.Namespace) -> SettingsStore:
@@ -324,6 +363,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bridge.config import ConfigError
     from bridge.mavlink.endpoint import EndpointError
     from bridge.pipeline import Pipeline
+    from bridge.recording import RecordingError
     from bridge.source_factory import open_source
     from bridge.sources.base import SourceError
 
@@ -347,6 +387,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"imu-bridge: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    try:
+        recording = _recording(args)
+    except ValueError as exc:
+        print(f"imu-bridge: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except RecordingError as exc:
+        print(f"imu-bridge: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    if recording is not None:
+        source_settings = recording.source_settings(source_settings)
     if operator_port is not None:
         # The simulated person watches the bridge like a ground station would.
         endpoint = settings.endpoint
@@ -368,6 +418,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             opened = stack.enter_context(open_source(source_settings, clock, sink))
             log.info("source: %s", opened.description)
             pipeline = Pipeline(opened.source, settings, clock=clock, store=store)
+            if recording is not None:
+                tlog = stack.enter_context(recording.open_tlog())
+                pipeline.endpoint.attach_tlog(tlog)
+                log.info("%s", recording.describe())
             log.info("MAVLink out: %s", ", ".join(settings.endpoint.outputs))
             _run_until_stopped(pipeline, args.duration)
         except (SourceError, EndpointError, OSError) as exc:

@@ -69,7 +69,8 @@ class SourceSettings:
     moves the simulated device as a person would during a calibration (the bridge needs an
     output to it); ``sim_confirm`` its way of pressing the key (None: it only moves the device;
     "qgc", "mavproxy" or "missionplanner": it also confirms each step). ``record``: also
-    write every byte read to this capture file.
+    write every byte read to this capture file, continued in numbered files past
+    ``record_max_bytes`` bytes (None: one file).
     """
 
     port: str | None = None
@@ -78,6 +79,7 @@ class SourceSettings:
     fmt: str = "auto"
     baud: int | None = None
     record: str | None = None
+    record_max_bytes: int | None = None
     capture_speed: float = 1.0
     sim_scenario: str = "tumble"
     sim_seed: int = 0
@@ -210,7 +212,7 @@ def open_source(
         source = SerialSource(SerialSettings(port=settings.port, baud=baud))
         description = f"serial {settings.port} @ {baud} baud"
     if settings.record:
-        source = CaptureWriter(source, settings.record)
+        source = CaptureWriter(source, settings.record, max_bytes=settings.record_max_bytes)
         description += f", recording to {settings.record}"
     return OpenedSource(source, simulator, description, operator)
 

@@ -130,10 +130,11 @@ def recorded_samples(path) -> int:
 def test_record_then_replay_a_capture(tmp_path, capsys):
     from bridge_harness import Listener
 
-    capture = tmp_path / "session.cap"
     sink = free_udp_port()
     out = ["--out", f"udpout:127.0.0.1:{sink}", "--quiet"]
-    assert main(["run", "--sim", "--duration", "1.5", "--record", str(capture), *out]) == 0
+    folder = tmp_path / "recordings"
+    assert main(["run", "--sim", "--duration", "1.5", "--record", str(folder), *out]) == 0
+    (capture,) = folder.glob("*.capture")
     assert capture.stat().st_size > 5000
     listener = Listener()
     try:

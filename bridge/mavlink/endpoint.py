@@ -15,6 +15,11 @@ The pipeline drives it from one thread (it is not thread-safe):
 Which messages exist, what drives them and their default rates is the registry
 (``bridge.mavlink.registry``). Streams go to every connection, each with its own rates;
 replies go to the connection the request came in on.
+
+``attach_tlog(writer)`` logs the traffic in a MAVLink tlog: every message the endpoint sends,
+once however many connections it went to (the first connection's packet, as MAVProxy logs what
+it sends to its master), and every packet received on every connection (but our own looped
+back), stamped by the writer.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Hashable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,12 +38,15 @@ from bridge.mavlink.calibration_protocol import CalibrationProtocol
 from bridge.mavlink.calibration_run import COMMANDS as CALIBRATION_COMMANDS
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
 from bridge.mavlink.endpoint_settings import DEFAULT_ENDPOINT_SETTINGS, EndpointSettings
-from bridge.mavlink.links import ConnectionStats, EndpointStats, Link
+from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog
 from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
 from bridge.mavlink.streams import StreamSchedule
 from bridge.parameter_table import ParameterTable
 from bridge.records import CalibrationProgress, Estimate, ImuSample, LinkHealth
+
+if TYPE_CHECKING:
+    from bridge.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +90,7 @@ class MavlinkEndpoint:
 
         self._clock: Callable[[], float] = clock
         self._links: list[Link] = []
+        self._traffic = TrafficLog()
         self._open = False
         self._sample_period_s: float | None = None
         self._text_id = 0
@@ -139,7 +148,7 @@ class MavlinkEndpoint:
             for url in outputs:
                 conn = open_connection(url, self._settings.system_id, self._settings.component_id)
                 schedule = StreamSchedule(self._settings.default_rates_hz(), self._sample_period_s)
-                links.append(Link(url, conn, schedule, self._build_once))
+                links.append(Link(url, conn, schedule, self._build_once, self._traffic))
         except EndpointError:
             for link in links:
                 link.conn.close()
@@ -164,6 +173,12 @@ class MavlinkEndpoint:
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+    def attach_tlog(self, writer: TlogWriter | None) -> None:
+        """Log every packet sent and received from now on in ``writer`` (None: stop logging).
+        The writer stamps each packet with its own clock; its owner closes it. Attach before
+        ``open`` to log from the first HEARTBEAT."""
+        self._traffic.writer = writer
 
     def set_sample_rate(self, rate_hz: float) -> None:
         """The device's sample rate (Hz): sample-driven intervals are clamped to >= 1/rate."""
@@ -234,6 +249,7 @@ class MavlinkEndpoint:
             state.mag_seq += 1
         if not self._open:
             return
+        self._traffic.new_round()
         changed: tuple[int, ...] = ()
         last_change = self._last_change
         for index, (change_id, change_key) in enumerate(_CHANGE_PLAN):
@@ -267,6 +283,7 @@ class MavlinkEndpoint:
         calibration protocol's timed messages, on the endpoint clock."""
         if not self._open:
             return
+        self._traffic.new_round()
         now_s = self._clock()
         state = self._state
         built: dict[int, Any] = {}
@@ -281,6 +298,8 @@ class MavlinkEndpoint:
                     link.send(msg)
         self._params.pump(now_s, self._links)
         self._calibration.tick(now_s)
+        if self._traffic.writer is not None:
+            self._traffic.writer.flush_if_due()
 
     def poll(self) -> list[EndpointRequest]:
         """Reads and answers everything waiting on every connection, without blocking;
@@ -288,6 +307,7 @@ class MavlinkEndpoint:
         requests: list[EndpointRequest] = []
         if not self._open:
             return requests
+        self._traffic.new_round()
         for link in self._links:
             result = read_pending(link.conn)
             if result.bad_packets:
@@ -307,6 +327,7 @@ class MavlinkEndpoint:
             for msg in result.messages:
                 if (msg.get_srcSystem(), msg.get_srcComponent()) == us:
                     continue  # our own packets looped back
+                self._traffic.received(msg)
                 handler = self._handlers.get(msg.get_type())
                 if handler is not None:
                     handler(link, msg, requests)
@@ -334,6 +355,8 @@ class MavlinkEndpoint:
         """``msg`` on ``link``, or on every connection when ``link`` is None."""
         if not self._open:
             return
+        if link is None:
+            self._traffic.new_round()
         for target in self._links if link is None else (link,):
             target.send(msg)
 

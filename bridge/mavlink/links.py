@@ -6,14 +6,19 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from bridge.mavlink.streams import StreamSchedule
+
+if TYPE_CHECKING:
+    from bridge.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 
 OnceBuilder = Callable[["Link", int], tuple[int, Any | None]]
 """Builds a one-shot message for REQUEST_MESSAGE on a link: (MAV_RESULT, message or None)."""
+_LOGGED_AS = "_bridge_tlog_mark"
+"""Attribute a sent message object carries once logged: (writer id, round)."""
 
 
 class Outbox(Protocol):
@@ -59,13 +64,52 @@ class EndpointStats:
         return sum(c.bad_packets for c in self.connections)
 
 
+class TrafficLog:
+    """The endpoint's tlog hook, shared by its links: what they send and receive goes to
+    ``writer`` (None: nowhere).
+
+    A message sent to several connections in one round (the endpoint starts one at every
+    ``publish``, ``tick``, ``poll`` and broadcast) is one message object: it is logged once,
+    with the first connection's packet. The same object sent again in a later round (a
+    calibration result repeated every second) is logged again.
+    """
+
+    def __init__(self) -> None:
+        self.writer: TlogWriter | None = None
+        self._round = 0
+
+    def new_round(self) -> None:
+        self._round += 1
+
+    def sent(self, msg: Any) -> None:
+        writer = self.writer
+        if writer is None:
+            return
+        mark = (id(writer), self._round)
+        if getattr(msg, _LOGGED_AS, None) == mark:
+            return
+        setattr(msg, _LOGGED_AS, mark)
+        writer.write(msg.get_msgbuf())
+
+    def received(self, msg: Any) -> None:
+        if self.writer is not None:
+            self.writer.write(msg.get_msgbuf())
+
+
 class Link:
     """One open connection: the pymavlink file, its stream schedule and its counters.
 
     Implements ``commands.CommandLink`` for commands that arrive on it.
     """
 
-    def __init__(self, url: str, conn: Any, schedule: StreamSchedule, build_once: OnceBuilder):
+    def __init__(
+        self,
+        url: str,
+        conn: Any,
+        schedule: StreamSchedule,
+        build_once: OnceBuilder,
+        traffic: TrafficLog | None = None,
+    ):
         self.url = url
         self.conn = conn
         self.schedule = schedule
@@ -79,8 +123,11 @@ class Link:
         """Logged once per distinct error, so a dead serial port does not flood the log."""
         self.highres_mag_seq = 0
         """The endpoint's magnetometer reading count at this link's last HIGHRES_IMU."""
+        self.traffic = traffic if traffic is not None else TrafficLog()
+        """Where sent and received packets are logged (``MavlinkEndpoint.attach_tlog``)."""
 
     def send(self, msg: Any) -> None:
+        """Send ``msg`` and log it (once per round, see ``TrafficLog``)."""
         try:
             self.conn.mav.send(msg)
         except OSError as exc:
@@ -89,6 +136,7 @@ class Link:
                 log.warning("sending on MAVLink connection %s failed: %s", self.url, exc)
             return
         self.packets_sent += 1
+        self.traffic.sent(msg)
 
     def stats(self) -> ConnectionStats:
         return ConnectionStats(

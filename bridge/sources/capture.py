@@ -3,8 +3,9 @@
 ``CaptureWriter`` wraps a live source and appends every chunk its ``read()`` returned, stamped
 with its arrival time; ``CaptureSource`` plays such a file back as a ``ByteSource`` at the recorded
 pace (or faster), so the frames, units, calibration and estimator stages see the same bytes with
-the same timing as in the recorded session. Host commands are not recorded: a capture is what the
-device said, not what it was told.
+the same timing as in the recorded session. A long recording can be continued in numbered files
+past a size limit (``bridge.rotating_file``); each of them is a capture of its own. Host
+commands are not recorded: a capture is what the device said, not what it was told.
 
 File format, version 1 (all integers little-endian)::
 
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
+from bridge.rotating_file import RotatingFile
 from bridge.sources.base import ByteSource, SourceError, SourceEvent
 
 log = logging.getLogger(__name__)
@@ -130,7 +132,11 @@ class CaptureWriter:
     """A ``ByteSource`` that passes another one through and records what it reads.
 
     The file is created by ``open()`` (after the wrapped source opened), and the capture clock
-    starts then. ``close()`` closes both the file and the wrapped source.
+    starts then. ``close()`` closes both the file and the wrapped source. With ``max_bytes`` the
+    capture continues in ``NAME-1.EXT``, ``NAME-2.EXT``, ... once a file would pass that size
+    (``paths``); each file is a capture of its own, its times counted from its own start, so it
+    replays on its own (a frame cut by the change of file is counted by the decoder as skipped
+    bytes). Records are flushed to the OS once they have waited ``flush_interval_s``.
     """
 
     def __init__(
@@ -138,19 +144,33 @@ class CaptureWriter:
         source: ByteSource,
         path: str | os.PathLike[str],
         clock: Callable[[], float] = time.monotonic,
+        max_bytes: int | None = None,
+        flush_interval_s: float = _FLUSH_INTERVAL_S,
     ) -> None:
         self._source = source
         self._path = os.fspath(path)
         self._clock = clock
-        self._file: BinaryIO | None = None
+        self._file = RotatingFile(
+            Path(self._path),
+            max_bytes,
+            MAGIC,
+            "capture",
+            flush_interval_s=flush_interval_s,
+            clock=clock,
+        )
         self._start_s = 0.0
-        self._last_flush_s = 0.0
         self.records_written = 0
         self.bytes_recorded = 0
 
     @property
     def path(self) -> str:
-        return self._path
+        """The file being written."""
+        return os.fspath(self._file.path)
+
+    @property
+    def paths(self) -> list[Path]:
+        """Every file of this capture so far, in order."""
+        return list(self._file.paths)
 
     @property
     def source(self) -> ByteSource:
@@ -171,28 +191,32 @@ class CaptureWriter:
     def open(self) -> None:
         self._source.open()
         try:
-            file = open(self._path, "wb")  # noqa: SIM115 - held until close()
+            self._file.open()
         except OSError as exc:
             self._source.close()
-            raise SourceError(
-                f"cannot write capture file {self._path}: {exc.strerror or exc}"
-            ) from exc
-        file.write(MAGIC)
-        self._file = file
+            raise SourceError(exc.strerror or str(exc)) from exc
         self._start_s = self._clock()
-        self._last_flush_s = self._start_s
 
     def read(self, timeout_s: float) -> bytes:
         data = self._source.read(timeout_s)
-        if data and self._file is not None:
+        file = self._file
+        if not file.is_open:
+            return data
+        if data:
             now = self._clock()
+            size = _RECORD_HEADER.size + len(data)
+            if not file.room_for(size):
+                try:
+                    file.rotate()
+                except OSError as exc:
+                    raise SourceError(exc.strerror or str(exc)) from exc
+                self._start_s = now
             time_us = max(0, round((now - self._start_s) * 1e6))
-            self._file.write(_RECORD_HEADER.pack(time_us, len(data)))
-            self._file.write(data)
+            file.write(_RECORD_HEADER.pack(time_us, len(data)) + data)
             self.records_written += 1
             self.bytes_recorded += len(data)
-            if now - self._last_flush_s >= _FLUSH_INTERVAL_S:
-                self.flush()
+        else:
+            file.flush_if_due()
         return data
 
     def write(self, data: bytes) -> None:
@@ -202,15 +226,11 @@ class CaptureWriter:
         return self._source.drain_events()
 
     def flush(self) -> None:
-        if self._file is not None:
-            self._file.flush()
-            self._last_flush_s = self._clock()
+        self._file.flush()
 
     def close(self) -> None:
-        file, self._file = self._file, None
         try:
-            if file is not None:
-                file.close()
+            self._file.close()
         finally:
             self._source.close()
 
