@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 from bridge import __version__
 from bridge.cli_remote import add_remote_parsers, cmd_remote
+from bridge.cli_replay import add_replay_parser, cmd_replay
 from bridge.cli_run import EXIT_FAILURE, EXIT_USAGE, add_run_parser, cmd_run, positive_float
 from bridge.cli_tui import add_tui_parser, cmd_tui
 
@@ -58,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     add_run_parser(sub)
+    add_replay_parser(sub)
     add_remote_parsers(sub)
 
     heading = sub.add_parser(
@@ -105,6 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     if args.command == "run":
         return cmd_run(args)
+    if args.command == "replay":
+        return cmd_replay(args)
     if args.command in ("calibrate", "param"):
         return cmd_remote(args)
     if args.command == "tui":

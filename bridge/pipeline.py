@@ -29,6 +29,7 @@ from bridge.records import (
     Estimate,
     HostCommand,
     HostCommandType,
+    ImuSample,
     LinkHealth,
     RawSample,
 )
@@ -74,10 +75,14 @@ class Pipeline:
         clock: Callable[[], float] | None = None,
         endpoint: MavlinkEndpoint | None = None,
         store: SettingsStore | None = None,
+        estimate_sink: Callable[[ImuSample, Estimate], None] | None = None,
     ) -> None:
         """``store`` keeps parameter writes and calibrations between runs (config and
-        calibration files); None keeps them in memory for this run."""
+        calibration files); None keeps them in memory for this run. ``estimate_sink`` gets
+        every calibrated sample with the estimate made from it, after the endpoint (a replay's
+        CSV of estimates)."""
         self.settings = settings
+        self.estimate_sink = estimate_sink
         self.clock = clock if clock is not None else BridgeClock()
         self.source = source
         self.decoder = FrameDecoder(settings.fmt)
@@ -202,6 +207,8 @@ class Pipeline:
         self.stats.samples += 1
         self.stats.last_sample_s = raw.arrival_s
         self.endpoint.publish(sample, estimate)
+        if self.estimate_sink is not None:
+            self.estimate_sink(sample, estimate)
 
     def _on_info(self, info: DeviceInfo) -> None:
         first = self.info is None
