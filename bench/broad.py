@@ -11,10 +11,12 @@ one ``.npz`` file (see bench/README.md for converting the dataset's ``.mat`` fil
 - ``movement`` (N,) bool: the motion phases the errors are scored over;
 - ``sampling_rate``: Hz (285.714 for the published trials).
 
-The metric (the dataset's definition): with both quaternions normalised, the earth-frame error
-``q_err = q_est * conj(q_true)``; ``total = 2 acos(|w|)``, ``heading = 2 atan(|z / w|)``,
-``inclination = 2 acos(sqrt(w^2 + z^2))``; RMSE in degrees over the samples where ``movement`` is
-true, NaN samples ignored. A set's score is the mean of its trials' RMSEs.
+The metric (the dataset's definition; it lives in ``bridge/broad_metric.py``, so that
+``imu-bridge estimate --truth`` scores the same way, and is re-exported here): with both
+quaternions normalised, the earth-frame error ``q_err = q_est * conj(q_true)``;
+``total = 2 acos(|w|)``, ``heading = 2 atan(|z / w|)``, ``inclination = 2 acos(sqrt(w^2 + z^2))``;
+RMSE in degrees over the samples where ``movement`` is true, NaN samples ignored. A set's score
+is the mean of its trials' RMSEs.
 
 Estimators working in NED convert with ``q_enu = Q_NED2ENU * q_ned``. The sensor frame serves as
 the body frame as it is: the metric compares earth-frame attitudes of the same sensor frame, so any
@@ -24,13 +26,46 @@ right-handed body frame works.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-Q_NED2ENU = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
-"""Rotates NED vectors into ENU (swap north/east, negate down): q_enu = Q_NED2ENU * q_ned."""
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run as a script: make ``bridge`` importable
+    sys.path.insert(0, str(ROOT))
+
+from bridge.broad_metric import (  # noqa: E402  (the metric lives with the bridge; re-exported)
+    Q_NED2ENU,
+    Rmse,
+    error_angles,
+    error_quaternion,
+    ned_to_enu,
+    quat_conjugate,
+    quat_multiply,
+    quat_normalize,
+    rmse,
+    yaw_quaternion,
+)
+
+__all__ = [
+    "FIELDS",
+    "Q_NED2ENU",
+    "WHERE_TO_GET",
+    "Rmse",
+    "Trial",
+    "error_angles",
+    "error_quaternion",
+    "load_trial",
+    "load_trials",
+    "ned_to_enu",
+    "quat_conjugate",
+    "quat_multiply",
+    "quat_normalize",
+    "rmse",
+    "yaw_quaternion",
+]
 
 FIELDS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement", "sampling_rate")
 """The arrays every trial file holds."""
@@ -121,101 +156,3 @@ def load_trials(folder: str | Path) -> list[Trial]:
     if not files:
         raise FileNotFoundError(f"no .npz trials in {folder}; it should hold {WHERE_TO_GET}")
     return [load_trial(f) for f in files]
-
-
-# --- quaternions, vectorised over rows -----------------------------------------------------------
-
-
-def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product row by row; either side may be a single (4,) quaternion."""
-    p = np.asarray(p, dtype=float)
-    q = np.asarray(q, dtype=float)
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def quat_normalize(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions; rows of zero length become NaN (no attitude), never a division error."""
-    q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0.0, q / np.where(n > 0.0, n, 1.0), np.nan)
-
-
-def ned_to_enu(q_ned: np.ndarray) -> np.ndarray:
-    """Body -> NED quaternions as body -> ENU quaternions of the same attitude."""
-    return quat_multiply(Q_NED2ENU, q_ned)
-
-
-def yaw_quaternion(angle_rad: float) -> np.ndarray:
-    """Rotation by ``angle_rad`` about the earth's z axis (counter-clockwise seen from +z)."""
-    return np.array([math.cos(0.5 * angle_rad), 0.0, 0.0, math.sin(0.5 * angle_rad)])
-
-
-# --- the metric ----------------------------------------------------------------------------------
-
-
-def error_quaternion(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
-    """Earth-frame error q_est * conj(q_true), both normalised first, result normalised."""
-    return quat_normalize(
-        quat_multiply(quat_normalize(q_est), quat_conjugate(quat_normalize(q_true)))
-    )
-
-
-def error_angles(
-    q_est: np.ndarray, q_true: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-sample (total, heading, inclination) errors in rad; NaN where either input is NaN.
-
-    ``heading = 2 atan(|z / w|)`` is computed as ``2 atan2(|z|, |w|)``: the same angle, and
-    defined (pi) when w = 0.
-    """
-    e = error_quaternion(q_est, q_true)
-    w = e[..., 0]
-    z = e[..., 3]
-    total = 2.0 * np.arccos(np.clip(np.abs(w), 0.0, 1.0))
-    heading = 2.0 * np.arctan2(np.abs(z), np.abs(w))
-    inclination = 2.0 * np.arccos(np.clip(np.sqrt(w * w + z * z), 0.0, 1.0))
-    return total, heading, inclination
-
-
-@dataclass(frozen=True)
-class Rmse:
-    """Root-mean-square attitude errors in degrees (NaN when no sample could be scored)."""
-
-    total_deg: float
-    heading_deg: float
-    inclination_deg: float
-
-
-def _rms_deg(angles_rad: np.ndarray) -> float:
-    finite = angles_rad[np.isfinite(angles_rad)]
-    if finite.size == 0:
-        return math.nan
-    return math.degrees(math.sqrt(float(np.mean(finite * finite))))
-
-
-def rmse(q_est: np.ndarray, q_true: np.ndarray, mask: np.ndarray | None = None) -> Rmse:
-    """RMSE in degrees of the three error angles over the rows where ``mask`` is true (all rows
-    when None), ignoring rows where the truth or the estimate is NaN."""
-    total, heading, inclination = error_angles(q_est, q_true)
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != total.shape:
-            raise ValueError(f"mask has shape {mask.shape}, expected {total.shape}")
-        total, heading, inclination = total[mask], heading[mask], inclination[mask]
-    return Rmse(_rms_deg(total), _rms_deg(heading), _rms_deg(inclination))

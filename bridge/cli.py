@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from bridge import __version__
+from bridge.cli_offline import add_offline_parsers, cmd_estimate
 from bridge.cli_remote import add_remote_parsers, cmd_remote
 from bridge.cli_replay import add_replay_parser, cmd_replay
 from bridge.cli_run import EXIT_FAILURE, EXIT_USAGE, add_run_parser, cmd_run, positive_float
@@ -61,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_parser(sub)
     add_replay_parser(sub)
     add_remote_parsers(sub)
+    add_offline_parsers(sub)
 
     heading = sub.add_parser(
         "heading",
@@ -109,6 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return cmd_run(args)
     if args.command == "replay":
         return cmd_replay(args)
+    if args.command == "estimate":
+        return cmd_estimate(args)
     if args.command in ("calibrate", "param"):
         return cmd_remote(args)
     if args.command == "tui":

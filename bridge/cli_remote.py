@@ -29,6 +29,10 @@ calibrations:
   compass-minmax  the 2015 report's min/max method (turn it about every axis)
   gyro-scale      turn it --turns full turns about each axis in turn, back to where it started
   rollback        put the calibration before the current one back in force
+
+from a recording instead of a running bridge (the same session; steps confirmed once the device
+rests in a new orientation):
+  imu-bridge calibrate gyro --capture run.cap --save my-calibration.toml
 """
 
 
@@ -60,6 +64,9 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     cal.add_argument(
         "--timeout", type=float, default=600.0, help="give up after S seconds without progress"
     )
+    from bridge.cli_offline import add_capture_arguments
+
+    add_capture_arguments(cal)
     par = sub.add_parser(
         "param",
         help="list, read or write a running bridge's parameters",
@@ -80,6 +87,14 @@ def cmd_remote(args: argparse.Namespace) -> int:
     from bridge.mavlink.connection import EndpointError
     from bridge.mavlink.ground_station import open_station
 
+    if args.command == "calibrate" and getattr(args, "capture", None):
+        from bridge.cli_offline import cmd_calibrate_capture
+
+        return cmd_calibrate_capture(args)
+    if args.command == "calibrate" and getattr(args, "save", None):
+        print("imu-bridge: calibrate --save needs --capture FILE (a running bridge saves its "
+              "own calibration)", file=sys.stderr)  # fmt: skip
+        return 2
     if args.command == "param" and args.action != "list" and not args.name:
         print(f"imu-bridge: param {args.action} needs a parameter name", file=sys.stderr)
         return 2
