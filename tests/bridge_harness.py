@@ -163,15 +163,14 @@ def simulated_bridge(
     return sim, listener, bridge
 
 
-@contextmanager
-def cli_bridge(folder: Path, port: int, *extra: str) -> Iterator[subprocess.Popen[str]]:
+def cli_bridge_command(folder: Path, port: int, *extra: str) -> list[str]:
     """``imu-bridge run --sim`` as a user starts it, on the never-calibrated simulated device (no
-    first-start calibration), its config (empty) and calibration files in ``folder``, sending to
-    127.0.0.1:``port``. Stopped at the end, which must be clean (its stderr otherwise)."""
+    first-start calibration), its config (empty unless there) and calibration files in
+    ``folder``, sending to 127.0.0.1:``port``, with ``extra`` arguments."""
     config = folder / "config.toml"
     if not config.exists():
         config.write_text("")
-    cmd = [
+    return [
         sys.executable,
         "-m",
         "bridge.cli",
@@ -187,6 +186,13 @@ def cli_bridge(folder: Path, port: int, *extra: str) -> Iterator[subprocess.Pope
         "--quiet",
         *extra,
     ]
+
+
+@contextmanager
+def cli_bridge(folder: Path, port: int, *extra: str) -> Iterator[subprocess.Popen[str]]:
+    """The bridge of ``cli_bridge_command``, stopped at the end, which must be clean (its
+    stderr otherwise)."""
+    cmd = cli_bridge_command(folder, port, *extra)
     proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
     try:
         yield proc

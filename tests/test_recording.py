@@ -17,7 +17,7 @@ from datetime import datetime
 from pathlib import Path
 
 import pytest
-from bridge_harness import REPO, TIMEOUT_S, free_udp_port
+from bridge_harness import REPO, TIMEOUT_S, cli_bridge_command, free_udp_port
 
 from bridge.cli import main
 from bridge.mavlink import mavutil
@@ -168,26 +168,11 @@ def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> RecordedRun:
     reads a parameter; stopped (SIGTERM) once the tlog on disk, read while the bridge runs,
     holds the ground station's request and a second's worth of ATTITUDE."""
     folder = tmp_path_factory.mktemp("recorded-run")
-    (folder / "config.toml").write_text("")
     records = folder / "records"
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=CLIENT_SYSTEM)
-    cmd = [
-        sys.executable,
-        "-m",
-        "bridge.cli",
-        "run",
-        "--sim",
-        "--no-first-calibration",
-        "--config",
-        str(folder / "config.toml"),
-        "--calibration",
-        str(folder / "calibration.toml"),
-        "--out",
-        f"udpout:127.0.0.1:{port}",
-        "--record",
-        str(records),
-    ]
+    # Not --quiet: a test below reads the log line that says where the run is recorded.
+    cmd = [c for c in cli_bridge_command(folder, port, "--record", str(records)) if c != "--quiet"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
     param_value_seen = heard = False
     try:
@@ -348,27 +333,10 @@ def test_a_capture_cut_mid_frame_reads_back_cleanly(
 def test_a_killed_run_keeps_its_rotated_files_readable(tmp_path: Path) -> None:
     """Small files (``--record-max-mb 0.01``) and a SIGKILL once each kind has continued in a
     second file: every file reads back, in order, with no more than a cut record at the end."""
-    (tmp_path / "config.toml").write_text("")
     records = tmp_path / "records"
-    cmd = [
-        sys.executable,
-        "-m",
-        "bridge.cli",
-        "run",
-        "--sim",
-        "--no-first-calibration",
-        "--no-sim-operator",
-        "--config",
-        str(tmp_path / "config.toml"),
-        "--calibration",
-        str(tmp_path / "calibration.toml"),
-        "--out",
-        f"udpout:127.0.0.1:{free_udp_port()}",
-        "--record",
-        str(records),
-        "--record-max-mb",
-        "0.01",
-    ]
+    extra = ("--no-sim-operator", "--record", str(records), "--record-max-mb", "0.01")
+    # Not --quiet: the rotation is said in the log.
+    cmd = [c for c in cli_bridge_command(tmp_path, free_udp_port(), *extra) if c != "--quiet"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=os.environ.copy(), stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + TIMEOUT_S

@@ -17,6 +17,7 @@ device.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -81,7 +82,7 @@ class _Clock:
     """A wait to start at the next sample's time (set before any sample was seen)."""
 
 
-class CalibrationSession:
+class CalibrationSession(abc.ABC):
     """The shared machinery; subclasses implement ``_on_sample`` and, if the person confirms
     steps, ``_on_confirm``."""
 
@@ -146,8 +147,9 @@ class CalibrationSession:
 
     # --- for subclasses ----------------------------------------------------------------------
 
+    @abc.abstractmethod
     def _on_sample(self, sample: ImuSample) -> None:
-        raise NotImplementedError
+        """One still-or-moving sample for this kind's measurement (each kind has its own)."""
 
     def _on_confirm(self, position: AccelPosition | None) -> CalibrationProgress:
         return self._refuse("there is nothing to confirm: this calibration needs no steps")

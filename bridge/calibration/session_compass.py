@@ -10,6 +10,7 @@ complete within ``wait_timeout_s``.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 
 from bridge.calibration import geodesic
@@ -44,8 +45,9 @@ class _CompassSession(CalibrationSession):
             message += "; accept to apply it"
         self._succeed(new, message, fit=fit, awaiting_accept=not autosave)
 
+    @abc.abstractmethod
     def _mask(self) -> bytes:
-        raise NotImplementedError
+        """The 80-section coverage mask of this method's samples (MAG_CAL_PROGRESS)."""
 
 
 class CompassSession(_CompassSession):
