@@ -39,6 +39,14 @@ SAMPLE_WIRE_LEN = 32
 """A SAMPLE on the wire: 30-byte packet + 1 COBS byte + 1 delimiter."""
 
 MAV_SEVERITY_MAX = 7
+FS_CODE_MAX = 3
+"""GYRO_CONFIG FS_SEL and ACCEL_CONFIG AFS_SEL are 2-bit fields (0..3)."""
+DLPF_CFG_MAX = 7
+"""CONFIG DLPF_CFG is a 3-bit field (0..7)."""
+INFO_RATE_MIN_HZ = 3
+"""Slowest SAMPLE rate the divider gives: 1000 Hz / (1 + 255), rounded down."""
+INFO_RATE_MAX_HZ = 1000
+"""Fastest SAMPLE rate of the protocol (SMPLRT_DIV = 0 at the 1 kHz internal rate)."""
 
 # type, seq, then the payload fields; the CRC is packed separately.
 _SAMPLE = struct.Struct("<BHI3hh3hB3h")
@@ -183,6 +191,25 @@ def _length_error(packet_type: int, expected: str, got: int) -> PacketError:
     )
 
 
+def _check_info(version: int, gyro_fs: int, accel_fs: int, dlpf: int, rate_hz: int) -> None:
+    """Reject an INFO whose fields cannot describe a working device (a good CRC over bad
+    content): the units stage would scale samples with ranges or a rate that do not exist."""
+    if version == 0:
+        raise PacketError("value", "INFO protocol_version 0: expected 1 or later")
+    if gyro_fs > FS_CODE_MAX or accel_fs > FS_CODE_MAX:
+        raise PacketError(
+            "value",
+            f"INFO range codes gyro {gyro_fs} accel {accel_fs}: expected 0..{FS_CODE_MAX}",
+        )
+    if dlpf > DLPF_CFG_MAX:
+        raise PacketError("value", f"INFO dlpf_cfg {dlpf}: expected 0..{DLPF_CFG_MAX}")
+    if not INFO_RATE_MIN_HZ <= rate_hz <= INFO_RATE_MAX_HZ:
+        raise PacketError(
+            "value",
+            f"INFO rate_hz {rate_hz}: expected {INFO_RATE_MIN_HZ}..{INFO_RATE_MAX_HZ} Hz",
+        )
+
+
 def decode_packet_with_seq(
     packet: bytes, arrival_s: float = 0.0
 ) -> tuple[int, RawSample | DeviceInfo | DeviceText | HostCommand]:
@@ -241,6 +268,7 @@ def decode_packet_with_seq(
             mag_mode,
             flags,
         ) = _INFO.unpack_from(packet)
+        _check_info(ver, gyro_fs, accel_fs, dlpf, rate)
         info = DeviceInfo(
             protocol_version=ver,
             firmware_version=(fw_major, fw_minor, fw_patch),

@@ -10,12 +10,25 @@ CRC; text: lines that parse) wins, and those 3 frames are returned. Bytes before
 skipped, not corrupt, since nothing is known about the stream yet. Blank lines and empty binary
 frames (two delimiters in a row) are neither valid nor corrupt: their bytes count as skipped.
 
-Sequence numbers (binary): the firmware numbers all its packets with one 16-bit counter, so the
-gap is computed over every packet: lost = (seq - last_seq - 1) mod 65536. A step backwards (seq
-not ahead of the last one within half the counter range), an INFO with seq 0 that does not
-simply follow 65535, or a SAMPLE whose firmware micros are behind the previous SAMPLE's is a
-device restart: it is counted in ``device_restarts`` and no loss is counted. The loss before each
-sample is also put into ``RawSample.lost_before``.
+Every byte is accounted for, exactly, at any point between calls::
+
+    bytes_received == bytes_delivered + bytes_skipped + pending_bytes
+
+and every frame that was not delivered is counted once as corrupt, under exactly one reason::
+
+    frames_corrupt == corrupt_crc + corrupt_cobs + corrupt_length + corrupt_parse
+                      + corrupt_range + corrupt_unknown_type
+
+Nothing grows without bound: a locked decoder holds at most one incomplete frame (512 bytes
+binary, 256 text), and while detecting the probe buffer holds at most ``MAX_PENDING_BYTES``.
+
+Content checks: a frame with a good CRC (or a line that parses) is still rejected, reason
+"range", when its content is unusable: an INFO with protocol version 0, range codes above 3, a
+DLPF code above 7 or a rate outside 3..1000 Hz; a TEXT with a severity above 7; a SAMPLE whose
+firmware clock did not advance; a text value outside int16. Sequence numbers (binary) are
+accounted by ``SequenceTracker`` (see bridge/protocol/sequence.py): gaps are losses only when the
+firmware clock supports them; other jumps count as ``sequence_glitches``, restarts as
+``device_restarts``. The loss before each sample is also put into ``RawSample.lost_before``.
 """
 
 from __future__ import annotations
@@ -23,8 +36,13 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from bridge.protocol.binary import PacketError, decode_packet_with_seq
+from bridge.protocol.binary import PROTOCOL_VERSION, PacketError, decode_packet_with_seq
 from bridge.protocol.cobs import CobsError, cobs_decode
+from bridge.protocol.sequence import (
+    DEFAULT_SEQUENCE_SETTINGS,
+    SequenceSettings,
+    SequenceTracker,
+)
 from bridge.protocol.text import MAX_LINE_LEN, TextFrameError, parse_line
 from bridge.records import DeviceInfo, Frame, RawSample
 
@@ -35,37 +53,77 @@ MAX_TEXT_FRAME = MAX_LINE_LEN
 """A text line longer than this without a newline is discarded as corrupt."""
 DETECT_FRAMES = 3
 """Consecutive valid frames that decide the format in "auto" mode."""
+MAX_PENDING_BYTES = (DETECT_FRAMES + 1) * (MAX_BINARY_FRAME + 1)
+"""Most bytes held between calls: while detecting, a probe keeps at most two valid frames, the
+empty frames or blank lines among them (at most one frame's worth) and one incomplete frame."""
 
-_SEQ_MASK = 0xFFFF
-_SEQ_HALF = 0x8000
-_TIME_MASK = 0xFFFFFFFF
-_TIME_HALF = 0x80000000
+CORRUPT_REASONS = ("crc", "cobs", "length", "parse", "range", "unknown_type")
+"""Why a frame was rejected; each has a ``corrupt_<reason>`` counter in ``DecoderStats``."""
+
+_PACKET_REASONS = {"crc": "crc", "length": "length", "type": "unknown_type", "value": "range"}
+_TEXT_REASONS = {"fields": "parse", "number": "parse", "range": "range"}
 
 
 @dataclass(slots=True)
 class DecoderStats:
-    """Counters since the decoder was created (``reset`` keeps them)."""
+    """Counters since the decoder was created (``reset`` keeps them).
+
+    Invariants (between calls): ``bytes_received == bytes_delivered + bytes_skipped +
+    FrameDecoder.pending_bytes``; ``frames_corrupt`` is the sum of the ``corrupt_*`` counters.
+    """
 
     frames_ok: int = 0
     """Valid frames returned (samples, INFO, TEXT, commands)."""
     frames_corrupt: int = 0
-    """Frames that failed to decode after the format was known (incl. overlong frames)."""
+    """Frames rejected after the format was known (incl. overlong frames); the sum of the
+    ``corrupt_*`` counters below."""
     bytes_skipped: int = 0
     """Bytes that are not part of a returned frame: corrupt frames with their delimiters,
     empty frames and blank lines, everything before detection, partial data dropped by reset."""
     samples_lost: int = 0
-    """Packets missing from the sequence numbers (binary); nearly all of them are samples."""
+    """Packets missing from the sequence numbers (binary) where the firmware clock confirms the
+    gap; nearly all of them are samples."""
     device_restarts: int = 0
     """Sequence restarts seen (firmware reboot) within one connection."""
     format: str | None = None
     """The format in use, "text" or "binary"; None while "auto" has not decided yet."""
     last_error: str = ""
     """Why the most recent corrupt frame was rejected."""
+    bytes_received: int = 0
+    """Every byte given to ``feed``."""
+    bytes_delivered: int = 0
+    """Bytes of the returned frames, each with its delimiter (0x00 or the line's newline)."""
+    corrupt_crc: int = 0
+    """Binary frames whose CRC-16 did not match."""
+    corrupt_cobs: int = 0
+    """Binary frames that are not valid COBS (a block code past the end: a truncated frame)."""
+    corrupt_length: int = 0
+    """Binary packets too short, too long or of the wrong payload length for their type;
+    binary frames over 512 bytes and text lines over 256 bytes without a delimiter."""
+    corrupt_parse: int = 0
+    """Text lines that are not ``ax ay az;gx gy gz;mx my mz`` of decimal integers."""
+    corrupt_range: int = 0
+    """Frames that decode but whose content is unusable: text values outside int16, INFO with
+    impossible version, range codes or rate, TEXT severity above 7, SAMPLE whose firmware
+    clock did not advance."""
+    corrupt_unknown_type: int = 0
+    """Binary packets with a good CRC and a packet type this bridge does not know."""
+    sequence_glitches: int = 0
+    """Sequence jumps the firmware clock does not support (not counted as lost samples)."""
+    time_jumps: int = 0
+    """SAMPLEs whose firmware time leapt far beyond what their sequence numbers allow."""
+    last_warning: str = ""
+    """The most recent oddity that did not reject a frame (a glitch, a time jump, an INFO of a
+    protocol version this bridge does not know)."""
 
 
 def _is_blank(line: bytes) -> bool:
     """A line of nothing but blanks (and the CR of a CRLF): skipped, not corrupt."""
     return not line.strip(b" \t\r")
+
+
+_Candidate = tuple[int | None, Frame, int]
+"""(seq or None for text, record, bytes including the delimiter) of a frame found by a probe."""
 
 
 class _Probe:
@@ -81,26 +139,27 @@ class _Probe:
         """Start of the next (incomplete) frame in the probe buffer."""
         self.discarding = False
         """The incomplete frame is already longer than ``limit``: skip to the next delimiter."""
-        self.run: list[tuple[int | None, Frame]] = []
-        """(seq, record) of the consecutive valid frames seen last."""
+        self.run: list[_Candidate] = []
+        """The consecutive valid frames seen last."""
         self.run_start = 0
         self.neutral = 0
-        """Bytes of empty frames / blank lines inside the run (counted as skipped on lock)."""
+        """Bytes of empty frames / blank lines inside the run (counted as skipped on lock);
+        more than ``limit`` of them end the run, so the probe buffer stays bounded."""
 
 
 class FrameDecoder:
     """Stateful decoder of one device stream; ``fmt`` is "auto", "text" or "binary"."""
 
-    def __init__(self, fmt: str = "auto") -> None:
+    def __init__(
+        self, fmt: str = "auto", sequence: SequenceSettings = DEFAULT_SEQUENCE_SETTINGS
+    ) -> None:
         if fmt not in FORMATS:
             raise ValueError(f"unknown wire format {fmt!r}: expected one of {', '.join(FORMATS)}")
         self._fmt = fmt
         self._stats = DecoderStats(format=None if fmt == "auto" else fmt)
         self._tail = b""
         self._discarding = False
-        self._last_seq: int | None = None
-        self._last_time_us: int | None = None
-        self._pending_lost = 0
+        self._seq = SequenceTracker(sequence)
         self._start_detection()
 
     @property
@@ -126,9 +185,7 @@ class FrameDecoder:
         self._stats.bytes_skipped += len(self._tail) + len(self._probe_buf)
         self._tail = b""
         self._discarding = False
-        self._last_seq = None
-        self._last_time_us = None
-        self._pending_lost = 0
+        self._seq.reset()
         if self._fmt == "auto":
             self._stats.format = None
         self._start_detection()
@@ -144,6 +201,7 @@ class FrameDecoder:
             return out
         if type(data) is not bytes:
             data = bytes(data)
+        self._stats.bytes_received += len(data)
         fmt = self._stats.format
         if fmt is None:
             rest = self._detect(data, arrival_s, out)
@@ -156,6 +214,67 @@ class FrameDecoder:
         else:
             self._feed_text(data, arrival_s, out)
         return out
+
+    # -- counting --------------------------------------------------------------------------
+
+    def _corrupt(self, reason: str, nbytes: int, message: str) -> None:
+        """Count one rejected frame of ``nbytes`` (with its delimiter) under ``reason``."""
+        stats = self._stats
+        stats.frames_corrupt += 1
+        stats.bytes_skipped += nbytes
+        stats.last_error = message
+        name = "corrupt_" + reason
+        setattr(stats, name, getattr(stats, name) + 1)
+
+    def _accept_binary(self, seq: int, frame: Frame, nbytes: int, out: list[Frame]) -> None:
+        """Account a CRC-valid packet's number and time; deliver it unless it is unusable."""
+        stats = self._stats
+        kind = type(frame)
+        time_us = frame.time_us if isinstance(frame, RawSample) else None
+        step = self._seq.observe(seq, time_us, boot_info=kind is DeviceInfo)
+        if step.frozen:
+            self._corrupt(
+                "range",
+                nbytes,
+                f"SAMPLE seq {seq}: firmware time {time_us} us did not advance since the "
+                "previous SAMPLE (frozen clock)",
+            )
+            return
+        if step.restart:
+            stats.device_restarts += 1
+        elif step.glitch:
+            stats.sequence_glitches += 1
+            stats.last_warning = (
+                f"sequence number jumped to {seq} without the firmware time to match: "
+                "not counted as lost samples"
+            )
+        if step.time_jump:
+            stats.time_jumps += 1
+            stats.last_warning = (
+                f"SAMPLE seq {seq}: firmware time jumped to {time_us} us, far beyond the "
+                "sequence numbers"
+            )
+        if kind is DeviceInfo:
+            assert isinstance(frame, DeviceInfo)
+            self._seq.set_rate(frame.rate_hz)
+            if frame.protocol_version > PROTOCOL_VERSION:
+                stats.last_warning = (
+                    f"device speaks protocol version {frame.protocol_version}; this bridge "
+                    f"knows {PROTOCOL_VERSION} (newer packet types will count as unknown)"
+                )
+        if step.lost:
+            stats.samples_lost += step.lost
+            if isinstance(frame, RawSample):
+                frame = dataclasses.replace(frame, lost_before=step.lost)
+        stats.frames_ok += 1
+        stats.bytes_delivered += nbytes
+        out.append(frame)
+
+    def _accept_text(self, frame: Frame, nbytes: int, out: list[Frame]) -> None:
+        stats = self._stats
+        stats.frames_ok += 1
+        stats.bytes_delivered += nbytes
+        out.append(frame)
 
     # -- binary ----------------------------------------------------------------------------
 
@@ -179,12 +298,13 @@ class FrameDecoder:
                 continue
             try:
                 seq, frame = decode_packet_with_seq(cobs_decode(part), arrival_s)
-            except (CobsError, PacketError) as exc:
-                stats.frames_corrupt += 1
-                stats.bytes_skipped += n + 1
-                stats.last_error = f"binary frame of {n} bytes: {exc}"
+            except CobsError as exc:
+                self._corrupt("cobs", n + 1, f"binary frame of {n} bytes: {exc}")
                 continue
-            out.append(self._track(seq, frame))
+            except PacketError as exc:
+                self._corrupt(_PACKET_REASONS[exc.kind], n + 1, f"binary frame of {n} bytes: {exc}")
+                continue
+            self._accept_binary(seq, frame, n + 1, out)
         if self._discarding:
             stats.bytes_skipped += len(tail)
             tail = b""
@@ -195,41 +315,12 @@ class FrameDecoder:
         self._tail = tail
 
     def _overlong_binary(self, skipped: int) -> None:
-        stats = self._stats
-        stats.frames_corrupt += 1
-        stats.bytes_skipped += skipped
-        stats.last_error = (
-            f"binary frame longer than {MAX_BINARY_FRAME} bytes without a 0x00 delimiter: discarded"
+        self._corrupt(
+            "length",
+            skipped,
+            f"binary frame longer than {MAX_BINARY_FRAME} bytes without a 0x00 delimiter: "
+            "discarded",
         )
-
-    def _track(self, seq: int, frame: Frame) -> Frame:
-        """Count a valid binary frame, detect loss and restarts, stamp ``lost_before``."""
-        stats = self._stats
-        stats.frames_ok += 1
-        last, self._last_seq = self._last_seq, seq
-        time_us = frame.time_us if type(frame) is RawSample else None
-        if last is not None:
-            step = (seq - last) & _SEQ_MASK
-            restart = (
-                step == 0
-                or step > _SEQ_HALF
-                or (seq == 0 and step != 1 and type(frame) is DeviceInfo)
-            )
-            if not restart and time_us is not None and self._last_time_us is not None:
-                restart = ((time_us - self._last_time_us) & _TIME_MASK) > _TIME_HALF
-            if restart:
-                stats.device_restarts += 1
-                self._pending_lost = 0
-                self._last_time_us = None
-            elif step != 1:
-                stats.samples_lost += step - 1
-                self._pending_lost += step - 1
-        if time_us is not None:
-            self._last_time_us = time_us
-            if self._pending_lost and type(frame) is RawSample:
-                frame = dataclasses.replace(frame, lost_before=self._pending_lost)
-                self._pending_lost = 0
-        return frame
 
     # -- text ------------------------------------------------------------------------------
 
@@ -254,12 +345,9 @@ class FrameDecoder:
                 if _is_blank(line):
                     stats.bytes_skipped += n + 1  # a blank line: harmless, not corrupt
                     continue
-                stats.frames_corrupt += 1
-                stats.bytes_skipped += n + 1
-                stats.last_error = str(exc)
+                self._corrupt(_TEXT_REASONS[exc.kind], n + 1, str(exc))
                 continue
-            stats.frames_ok += 1
-            out.append(frame)
+            self._accept_text(frame, n + 1, out)
         if self._discarding:
             stats.bytes_skipped += len(tail)
             tail = b""
@@ -270,11 +358,10 @@ class FrameDecoder:
         self._tail = tail
 
     def _overlong_text(self, skipped: int) -> None:
-        stats = self._stats
-        stats.frames_corrupt += 1
-        stats.bytes_skipped += skipped
-        stats.last_error = (
-            f"text line longer than {MAX_TEXT_FRAME} bytes without a newline: discarded"
+        self._corrupt(
+            "length",
+            skipped,
+            f"text line longer than {MAX_TEXT_FRAME} bytes without a newline: discarded",
         )
 
     # -- auto-detection --------------------------------------------------------------------
@@ -313,12 +400,11 @@ class FrameDecoder:
             return b""
         stats.format = winner.name
         stats.bytes_skipped += winner.run_start + winner.neutral
-        for seq, frame in winner.run:
+        for seq, frame, nbytes in winner.run:
             if seq is None:
-                stats.frames_ok += 1
-                out.append(frame)
+                self._accept_text(frame, nbytes, out)
             else:
-                out.append(self._track(seq, frame))
+                self._accept_binary(seq, frame, nbytes, out)
         self._start_detection()
         return buf[winner_end:]
 
@@ -343,6 +429,8 @@ class FrameDecoder:
             if (not chunk) if probe.name == "binary" else _is_blank(chunk):
                 if probe.run:
                     probe.neutral += len(chunk) + 1
+                    if probe.neutral > probe.limit:
+                        probe.run = []
                 continue
             record = self._probe_frame(probe, chunk, self._arrival_at(j))
             if record is None:
@@ -351,7 +439,7 @@ class FrameDecoder:
             if not probe.run:
                 probe.run_start = start
                 probe.neutral = 0
-            probe.run.append(record)
+            probe.run.append((record[0], record[1], j + 1 - start))
             if len(probe.run) >= DETECT_FRAMES:
                 return probe.pos
 

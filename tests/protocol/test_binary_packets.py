@@ -306,7 +306,7 @@ def test_random_records_round_trip() -> None:
             gyro_fs_code=rng.randint(0, 3),
             accel_fs_code=rng.randint(0, 3),
             dlpf_cfg=rng.randint(0, 7),
-            rate_hz=rng.randint(0, 65535),
+            rate_hz=rng.randint(3, 1000),
             flags=rng.randint(0, 1),
         )
         seq = rng.getrandbits(16)

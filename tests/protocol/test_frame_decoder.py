@@ -9,7 +9,7 @@ import time
 import pytest
 
 from bridge.protocol.binary import encode_command, encode_info, encode_sample, encode_text
-from bridge.protocol.decoder import FrameDecoder
+from bridge.protocol.decoder import DecoderStats, FrameDecoder
 from bridge.protocol.text import format_sample
 from bridge.records import (
     DeviceInfo,
@@ -409,20 +409,28 @@ def feed_records(decoder: FrameDecoder, records: list[tuple[Frame, int]]) -> lis
 
 
 def test_seq_gap_rule_from_the_vectors(vectors: dict) -> None:
+    """Section 1.5's rule, with firmware times that match the gap (5 ms per number at 200 Hz):
+    the cross-check with the clock must then confirm exactly the vector's loss. INFO and TEXT
+    carry no time, so their gap is confirmed by the SAMPLE that follows them."""
     for case in vectors["seq_gaps"]:
         last, seq = case["last_seq"], case["seq"]
-        first = sample(last, time_us=1_000_000)
+        step = (seq - last) & 0xFFFF
+        t0 = 1_000_000
+        first = sample(last, time_us=t0)
+        records: list[tuple[Frame, int]] = [(first, last)]
         if case["packet"] == "sample":
-            second: Frame = sample(seq, time_us=1_005_000)
-        elif case["packet"] == "info":
-            second = INFO
+            records.append((sample(seq, time_us=t0 + 5000 * step), seq))
         else:
-            second = DeviceText(6, "hello")
+            second = INFO if case["packet"] == "info" else DeviceText(6, "hello")
+            records.append((second, seq))
+            after = (seq + 1) & 0xFFFF
+            records.append((sample(after, time_us=t0 + 5000 * (step + 1)), after))
         decoder = FrameDecoder("binary")
-        frames = feed_records(decoder, [(first, last), (second, seq)])
-        assert len(frames) == 2
+        frames = feed_records(decoder, records)
+        assert len(frames) == len(records)
         assert decoder.stats.samples_lost == case["lost"], case
         assert decoder.stats.device_restarts == int(case["restart"]), case
+        assert decoder.stats.sequence_glitches == 0, case
 
 
 def test_gaps_over_all_packet_types_and_lost_before() -> None:
@@ -548,7 +556,7 @@ def test_host_commands_decode_for_the_firmware_side() -> None:
 def test_empty_feed() -> None:
     decoder = FrameDecoder()
     assert decoder.feed(b"", 1.0) == []
-    assert dataclasses.astuple(decoder.stats) == (0, 0, 0, 0, 0, None, "")
+    assert decoder.stats == DecoderStats()
 
 
 def test_binary_decoding_is_fast_enough_for_1khz() -> None:
