@@ -14,11 +14,15 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from bridge import mpu9250
 from bridge.calibration.model import Calibrator
 from bridge.calibration.store import CalibrationHistory
 from bridge.clock import BridgeClock
+from bridge.device_text import DeviceTextLimiter, TextOut
 from bridge.fusion.interface import Estimator, create_estimator
+from bridge.link_diagnosis import InputWatch, describe
 from bridge.mavlink.endpoint import MavlinkEndpoint
 from bridge.pipeline_control import ControlPlane
 from bridge.protocol.binary import encode_command
@@ -42,6 +46,7 @@ from bridge.units import UnitConverter
 log = logging.getLogger(__name__)
 
 MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_NOTICE = 5
 MAV_SEVERITY_INFO = 6
 NOMINAL_RATE_HZ = 200.0
 """The rate the estimator is built for until the device's is known (the firmware's default)."""
@@ -49,6 +54,8 @@ TEXT_RATE_CHECK_SAMPLES = 200
 """Text format: how often (in samples) the measured rate is compared with the estimator's."""
 TEXT_RATE_TOLERANCE = 0.05
 """Text format: relative departure of the measured rate that rebuilds the estimator."""
+REPEAT_WARNING_S = 30.0
+"""A fault that lasts (invalid samples, a non-finite estimate) is warned of at most this often."""
 _MODELS = {mpu9250.WHO_AM_I_MPU9250: "MPU-9250", mpu9250.WHO_AM_I_MPU9255: "MPU-9255"}
 """The sensors the firmware supports, by WHO_AM_I."""
 
@@ -61,6 +68,12 @@ class PipelineStats:
     disconnects: int = 0
     resets: int = 0
     device_texts: int = 0
+    silences: int = 0
+    """The device went silent while connected (no sample for ``link_timeout_s``)."""
+    samples_invalid: int = 0
+    """Samples not used because calibration left them non-finite."""
+    estimate_resets: int = 0
+    """Estimator resets because its output became non-finite."""
     started_s: float = 0.0
     last_sample_s: float = -math.inf
 
@@ -114,6 +127,17 @@ class Pipeline:
         self._received_mark = 0
         self._warned_no_info = False
         self._was_healthy = False
+        self.texts = DeviceTextLimiter()
+        """Rate limit and severity cap of the device's TEXT packets."""
+        self.input_watch = InputWatch()
+        """Says why, when bytes arrive and nothing decodes."""
+        self._outage_since_s = math.nan
+        """When the data stopped (link lost or silent), until it resumes."""
+        self._clock_frozen = False
+        self._restarts_seen = 0
+        self._estimate_fault_s = -math.inf
+        self._last_warned: dict[str, float] = {}
+        self._recording = (False, True)
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -153,6 +177,12 @@ class Pipeline:
             self.control.handle(request)
         if self.info is None and self.source.connected:
             self._request_info()
+        for out in self.texts.poll(now):
+            self._send_text(out)
+        problem = self.input_watch.check(now)
+        if problem is not None:
+            self.warn(f"IMU input unusable, no frame decodes: {describe(problem)}")
+            self._report_health(now)
         if now - self._last_health_s >= self.settings.health_interval_s:
             self._report_health(now)
         self.endpoint.tick()
@@ -160,23 +190,32 @@ class Pipeline:
     # -- data path -------------------------------------------------------------------------
 
     def process(self, data: bytes, arrival_s: float) -> None:
-        """Decode ``data`` and push every frame through the stages."""
-        for frame in self.decoder.feed(data, arrival_s):
+        """Decode ``data`` and push every frame through the stages. The samples of one read
+        share one arrival time: the timebase spreads those it stamps from arrival."""
+        frames = self.decoder.feed(data, arrival_s)
+        self.input_watch.observe(data, len(frames), arrival_s)
+        samples = sum(type(frame) is RawSample for frame in frames)
+        if samples:
+            self.timebase.begin_batch(arrival_s, samples)
+        for frame in frames:
             if isinstance(frame, RawSample):
                 self._on_sample(frame)
             elif isinstance(frame, DeviceInfo):
                 self._on_info(frame)
             elif isinstance(frame, DeviceText):
                 self.stats.device_texts += 1
-                level = (
-                    logging.ERROR
-                    if frame.severity <= 3
-                    else logging.WARNING
-                    if frame.severity == 4
-                    else logging.INFO
-                )
-                log.log(level, "device: %s", frame.text)
-                self.endpoint.statustext(frame.severity, f"IMU: {frame.text}"[:150])
+                for out in self.texts.offer(frame, arrival_s):
+                    self._send_text(out)
+        restarts = self.decoder.stats.device_restarts
+        if restarts != self._restarts_seen:
+            self._restarts_seen = restarts
+            self.warn("IMU restarted: its sequence and clock started again")
+
+    def _send_text(self, out: TextOut) -> None:
+        """A device text (or the summary of suppressed ones), logged and sent."""
+        level = logging.ERROR if out.severity <= 3 else logging.WARNING
+        log.log(level if out.severity <= 4 else logging.INFO, "device: %s", out.text)
+        self.endpoint.statustext(out.severity, out.text[:150])
 
     def _on_sample(self, raw: RawSample) -> None:
         if self.info is None and raw.time_us is not None:
@@ -189,7 +228,15 @@ class Pipeline:
             if not self._warned_no_info:
                 self._warned_no_info = True
                 self.warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
-        time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s)
+        time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s, raw.lost_before)
+        self._watch_clock()
+        if not math.isnan(self._outage_since_s):
+            out_s = raw.arrival_s - self._outage_since_s
+            self._outage_since_s = math.nan
+            log.info("IMU data resumed after %.1f s", out_s)
+            self.endpoint.statustext(MAV_SEVERITY_NOTICE, f"IMU data resumed after {out_s:.1f} s")
+        if raw.time_us is None and self.stats.samples == 0:
+            self.endpoint.set_sample_rate(self.estimator_rate_hz)
         sample = self.units.convert(raw, time_s, dt_s)
         if self.control.calibrating:
             # The session sees the sample before the calibration in force (apply() replaces
@@ -201,14 +248,44 @@ class Pipeline:
             self.stats.mag_samples += 1
         if raw.time_us is None and self.stats.samples % TEXT_RATE_CHECK_SAMPLES == 0:
             self._follow_measured_rate()
-        self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
-        estimate = self.estimator.estimate(time_s)
+        if not (np.isfinite(sample.gyro_rads).all() and np.isfinite(sample.accel_mps2).all()):
+            self.stats.samples_invalid += 1
+            self._estimate_fault_s = raw.arrival_s
+            self._warn_every(
+                "invalid", "calibrated IMU sample is not finite (check the calibration): not used"
+            )
+            return
+        estimate = self._estimate(sample, dt_s, time_s)
         self.last_estimate = estimate
         self.stats.samples += 1
         self.stats.last_sample_s = raw.arrival_s
         self.endpoint.publish(sample, estimate)
         if self.estimate_sink is not None:
             self.estimate_sink(sample, estimate)
+
+    def _estimate(self, sample: ImuSample, dt_s: float, time_s: float) -> Estimate:
+        """The estimator's update; an output that is not finite resets it (with a warning, AHRS
+        unhealthy for a while) and the sample goes to the fresh estimator instead."""
+        self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
+        estimate = self.estimator.estimate(time_s)
+        if _finite(estimate):
+            return estimate
+        self.stats.estimate_resets += 1
+        self._estimate_fault_s = self.clock()
+        self._warn_every("estimate", "estimate became non-finite: estimator reset")
+        self.estimator.reset()
+        self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
+        return self.estimator.estimate(time_s)
+
+    def _watch_clock(self) -> None:
+        frozen = self.timebase.clock_frozen
+        if frozen != self._clock_frozen:
+            self._clock_frozen = frozen
+            if frozen:
+                self.warn("IMU clock frozen (its time does not advance): using arrival times")
+            else:
+                log.info("IMU clock running again")
+                self.endpoint.statustext(MAV_SEVERITY_NOTICE, "IMU clock running again")
 
     def _on_info(self, info: DeviceInfo) -> None:
         first = self.info is None
@@ -261,6 +338,7 @@ class Pipeline:
         off = abs(measured_hz - self.estimator_rate_hz) > TEXT_RATE_TOLERANCE * measured_hz
         if settled and off:
             self.set_estimator_rate(float(round(measured_hz)))
+            self.endpoint.set_sample_rate(self.estimator_rate_hz)
 
     def reset_estimator(self, why: str = "reset requested") -> None:
         """The report's ``reset``: restart the estimator, zero position and initial heading."""
@@ -296,6 +374,8 @@ class Pipeline:
     def _on_source_event(self, kind: str, message: str) -> None:
         if kind == "disconnected":
             self.stats.disconnects += 1
+            if math.isnan(self._outage_since_s) and math.isfinite(self.stats.last_sample_s):
+                self._outage_since_s = self.stats.last_sample_s
             self.warn(f"IMU link lost: {message}")
             self._report_health(self.clock())
         elif kind == "reconnected":
@@ -303,11 +383,17 @@ class Pipeline:
             self.endpoint.statustext(MAV_SEVERITY_INFO, "IMU link restored")
             self.decoder.reset()
             self.timebase.reset()
+            self.input_watch.restart()
             self.info = None
             self._first_sample_wait = math.nan
             self._request_info(force=True)
 
+    def set_recording_health(self, present: bool, healthy: bool) -> None:
+        """A recorder's state, reported as MAV_SYS_STATUS_LOGGING (present, enabled, health)."""
+        self._recording = (present, healthy)
+
     def health(self, now: float) -> LinkHealth:
+        """The link as SYS_STATUS reports it; ``reason`` names the first problem found."""
         s = self.settings
         receiving = self.source.connected and now - self.stats.last_sample_s < s.link_timeout_s
         mag_present = self.info.mag_present if self.info is not None else True
@@ -317,15 +403,35 @@ class Pipeline:
         received = self.stats.samples - self._received_mark
         total = lost + received
         drop = 0 if total <= 0 else min(10000, round(10000 * lost / total))
+        problem = self.input_watch.problem
+        clock_ok = not self.timebase.clock_frozen
+        estimate_ok = now - self._estimate_fault_s >= s.health_interval_s
+        reason = ""
+        if not self.source.connected:
+            reason = "device disconnected"
+        elif problem is not None:
+            reason = f"unusable input: {problem.value}"
+        elif not receiving:
+            reason = "device silent"
+        elif not clock_ok:
+            reason = "device clock frozen"
+        elif not estimate_ok:
+            reason = "estimate not finite"
         return LinkHealth(
             device_connected=receiving,
-            gyro_healthy=receiving,
-            accel_healthy=receiving,
+            gyro_healthy=receiving and clock_ok,
+            accel_healthy=receiving and clock_ok,
             mag_present=mag_present,
-            mag_healthy=mag_ok,
-            ahrs_healthy=receiving,
+            mag_healthy=mag_ok and clock_ok,
+            ahrs_healthy=receiving and clock_ok and estimate_ok,
             errors_comm=stats.frames_corrupt,
             drop_rate_comm=drop,
+            samples_lost=stats.samples_lost,
+            link_interruptions=self.stats.disconnects + self.stats.silences,
+            device_restarts=stats.device_restarts,
+            logging_present=self._recording[0],
+            logging_healthy=self._recording[1],
+            reason=reason,
         )
 
     def _report_health(self, now: float) -> None:
@@ -335,10 +441,31 @@ class Pipeline:
         self._lost_window_mark = self.decoder.stats.samples_lost
         self._received_mark = self.stats.samples
         if self._was_healthy and not health.device_connected and self.source.connected:
+            self.stats.silences += 1
+            if math.isnan(self._outage_since_s):
+                self._outage_since_s = self.stats.last_sample_s
             self.warn(f"IMU silent: no samples for {self.settings.link_timeout_s:.1f} s")
         self._was_healthy = health.device_connected
+
+    def _warn_every(self, key: str, text: str) -> None:
+        """``warn``, at most every ``REPEAT_WARNING_S`` for one ``key``."""
+        now = self.clock()
+        if now - self._last_warned.get(key, -math.inf) >= REPEAT_WARNING_S:
+            self._last_warned[key] = now
+            self.warn(text)
 
     def warn(self, text: str) -> None:
         """Log a warning and send it as STATUSTEXT."""
         log.warning("%s", text)
         self.endpoint.statustext(MAV_SEVERITY_WARNING, text)
+
+
+def _finite(estimate: Estimate) -> bool:
+    """The attitude, rates, velocity and position an estimate publishes are all finite."""
+    return bool(
+        np.isfinite(estimate.quaternion).all()
+        and np.isfinite(estimate.euler_rad).all()
+        and np.isfinite(estimate.rates_rads).all()
+        and np.isfinite(estimate.velocity_mps).all()
+        and np.isfinite(estimate.position_m).all()
+    )

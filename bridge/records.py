@@ -201,10 +201,20 @@ class Estimate:
 
 @dataclass(frozen=True, slots=True)
 class LinkHealth:
-    """The device link as the MAVLink endpoint reports it in SYS_STATUS.
+    """The device link as the MAVLink endpoint reports it in SYS_STATUS and HEARTBEAT.
 
     ``errors_comm`` counts corrupt frames since start; ``drop_rate_comm`` is the share of
     samples lost to sequence gaps over the last reporting interval, in 0.01 % (0..10000).
+    The SYS_STATUS error counters, all since start and saturating at 65535:
+
+    - ``samples_lost`` (``errors_count1``): device samples lost to sequence gaps;
+    - ``link_interruptions`` (``errors_count2``): disconnects and silent periods of the device;
+    - ``device_restarts`` (``errors_count3``): sequence restarts (the firmware rebooted);
+    - ``mavlink_rejected`` (``errors_count4``): MAVLink packets the endpoint rejected.
+
+    ``logging_present``/``logging_healthy``: a recorder is running and writing
+    (MAV_SYS_STATUS_LOGGING). ``reason`` says in a few words why something is unhealthy
+    ("" when all is well): the link, unusable input, the firmware clock, the estimate.
     """
 
     device_connected: bool = False
@@ -215,6 +225,13 @@ class LinkHealth:
     ahrs_healthy: bool = False
     errors_comm: int = 0
     drop_rate_comm: int = 0
+    samples_lost: int = 0
+    link_interruptions: int = 0
+    device_restarts: int = 0
+    mavlink_rejected: int = 0
+    logging_present: bool = False
+    logging_healthy: bool = True
+    reason: str = ""
 
 
 class CalibrationKind(enum.Enum):

@@ -55,8 +55,76 @@ def test_slow_firmware_clock_is_followed():
 def test_text_format_uses_arrival_and_average_interval():
     tb = Timebase()
     t = 0.0
+    last = -1.0
     for _ in range(400):
         t += 0.01
         stamped, dt = tb.stamp(None, t)
-        assert stamped == t
+        # Never ahead of the arrival, never backwards, never far behind.
+        assert last < stamped <= t
+        assert t - stamped <= tb.settings.text_max_lag_s + dt
+        last = stamped
     assert dt == pytest.approx(0.01, rel=0.01)
+    assert stamped == pytest.approx(t, abs=1e-3)  # once the rate is learnt, on the arrivals
+
+
+def test_text_batches_are_spread_causally_at_the_rate():
+    """Bursts of 8 lines every 40 ms (200 Hz): one stamp per 5 ms, the newest of each burst no
+    later than its arrival, never backwards."""
+    tb = Timebase()
+    stamps = []
+    for burst in range(200):
+        arrival = 1.0 + burst * 0.040
+        tb.begin_batch(arrival, 8)
+        batch = [tb.stamp(None, arrival)[0] for _ in range(8)]
+        assert batch[-1] <= arrival
+        assert batch[0] >= arrival - 8 * 0.005 - tb.settings.text_max_lag_s
+        stamps += batch
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert min(steps) > 0
+    assert steps[-100:] == pytest.approx([0.005] * 100, abs=2e-4)
+
+
+def test_text_burst_after_a_stall_is_compressed_not_ahead():
+    tb = Timebase()
+    for k in range(100):
+        tb.stamp(None, k * 0.005)
+    last = tb.stamp(None, 0.5)[0]
+    # 30 samples arrive at once only 50 ms later (a late read): squeezed, still causal.
+    tb.begin_batch(0.55, 30)
+    batch = [tb.stamp(None, 0.55)[0] for _ in range(30)]
+    assert last < batch[0] and batch[-1] <= 0.55
+    assert all(b > a for a, b in zip(batch, batch[1:]))
+
+
+def test_frozen_firmware_clock_falls_back_to_arrival_and_recovers():
+    tb = Timebase()
+    tb.set_nominal_rate(200.0)
+    for k in range(50):
+        tb.stamp(1_000_000 + k * 5000, 1.0 + k * 0.005)
+    frozen_us = 1_000_000 + 49 * 5000
+    times = []
+    for k in range(50, 100):
+        t, dt = tb.stamp(frozen_us, 1.0 + k * 0.005)
+        assert dt == pytest.approx(0.005)  # never 0
+        times.append(t)
+    assert tb.clock_frozen and tb.clock_faults == 1
+    assert all(b > a for a, b in zip(times, times[1:]))  # streams keep moving
+    assert times[-1] == pytest.approx(1.0 + 99 * 0.005, abs=0.03)
+    # The clock runs again (from wherever it is now): one restart, then normal dt.
+    dts = []
+    for k in range(100, 150):
+        t, dt = tb.stamp(9_000_000 + k * 5000, 1.0 + k * 0.005)
+        dts.append(dt)
+    assert not tb.clock_frozen
+    assert dts == pytest.approx([0.005] * 50)
+    assert tb.clock_faults == 1
+
+
+def test_unexplained_jump_gives_nominal_dt_lost_samples_do_not():
+    tb = Timebase()
+    tb.set_nominal_rate(200.0)
+    tb.stamp(1_000_000, 1.0)
+    _, dt = tb.stamp(1_300_000, 1.005)  # +300 ms, no sample lost: the clock jumped
+    assert dt == pytest.approx(0.005) and tb.clock_jumps == 1
+    _, dt = tb.stamp(1_320_000, 1.025, lost_before=3)  # 3 lost: a real 20 ms step
+    assert dt == pytest.approx(0.020) and tb.clock_jumps == 1

@@ -68,14 +68,27 @@ def heartbeat(
 def sensor_bits(health: LinkHealth | None) -> tuple[int, int, int]:
     """SYS_STATUS (present, enabled, health) bitmaps.
 
-    The sensors cannot be healthy while the device link is down, whatever the flags say. The
-    GEOFENCE health bit is always set (never present): MAVProxy reports a fence breach otherwise.
+    Present and enabled name only what is there: gyro, accel and AHRS always, the compass when
+    the device has one, LOGGING while a recorder runs. The sensors cannot be healthy while the
+    device link is down, whatever the flags say.
+
+    GEOFENCE: never present or enabled (the bridge has no fence), but its *health* bit is always
+    set. In common.xml the health bitmap says "0: error, 1: healthy", so a health bit without
+    its present bit reports no error and claims no fence; ArduPilot does the same (AC_Fence sets
+    the health bit unless a fence is breached, present or not). MAVProxy 1.8.75's fence module
+    (loaded by default, ``mavproxy_fence.py`` ``handle_sys_status``) ignores the present bit
+    and says "fence breach" whenever the GEOFENCE health bit goes from set to clear, starting
+    from "healthy": a clear bit would make it announce a breach at the first SYS_STATUS.
     """
     link = health if health is not None else LinkHealth()
     present = SENSORS_PRESENT
     if link.mag_present:
         present |= M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    if link.logging_present:
+        present |= M.MAV_SYS_STATUS_LOGGING
     healthy = M.MAV_SYS_STATUS_GEOFENCE
+    if link.logging_present and link.logging_healthy:
+        healthy |= M.MAV_SYS_STATUS_LOGGING
     if link.device_connected:
         if link.gyro_healthy:
             healthy |= M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -88,8 +101,19 @@ def sensor_bits(health: LinkHealth | None) -> tuple[int, int, int]:
     return present, present, healthy
 
 
+def _count(value: int) -> int:
+    """A SYS_STATUS uint16 counter: saturates at 65535, never negative."""
+    return min(max(int(value), 0), UINT16_MAX)
+
+
 def sys_status(health: LinkHealth | None) -> mavlink2.MAVLink_sys_status_message:
-    """SYS_STATUS: sensor bits, no battery, device-link drop rate (c%) and error count."""
+    """SYS_STATUS: sensor bits, no battery, the device link's drop rate (c%) and counters.
+
+    ``errors_comm`` corrupt device frames; ``errors_count1`` device samples lost to sequence
+    gaps; ``errors_count2`` device link interruptions (disconnects, silent periods);
+    ``errors_count3`` device restarts; ``errors_count4`` MAVLink packets rejected. All since
+    start, saturating at 65535 (see ``LinkHealth``).
+    """
     link = health if health is not None else LinkHealth()
     present, enabled, healthy = sensor_bits(health)
     return mavlink2.MAVLink_sys_status_message(
@@ -101,11 +125,11 @@ def sys_status(health: LinkHealth | None) -> mavlink2.MAVLink_sys_status_message
         current_battery=-1,
         battery_remaining=-1,
         drop_rate_comm=min(max(int(link.drop_rate_comm), 0), 10000),
-        errors_comm=min(max(int(link.errors_comm), 0), UINT16_MAX),
-        errors_count1=0,
-        errors_count2=0,
-        errors_count3=0,
-        errors_count4=0,
+        errors_comm=_count(link.errors_comm),
+        errors_count1=_count(link.samples_lost),
+        errors_count2=_count(link.link_interruptions),
+        errors_count3=_count(link.device_restarts),
+        errors_count4=_count(link.mavlink_rejected),
     )
 
 
