@@ -38,10 +38,10 @@ _PRINTABLE = frozenset(range(0x20, 0x7F)) | {0x09, 0x0A, 0x0D}
 class InputProblem(enum.Enum):
     """The cause guessed for input that does not decode."""
 
-    WRONG_BAUD = "wrong baud rate"
+    WRONG_BAUD = "wrong baud"
     WRONG_FORMAT = "wrong format"
-    OTHER_FIRMWARE = "not this firmware"
-    UNKNOWN = "unrecognised bytes"
+    OTHER_FIRMWARE = "other firmware"
+    UNKNOWN = "unknown device"
 
 
 _ADVICE = {
@@ -51,7 +51,7 @@ _ADVICE = {
     "another sketch, or check --format",
     InputProblem.OTHER_FIRMWARE: "0x00-delimited frames whose CRC fails: not this firmware "
     "(or another protocol version); flash firmware/imu_bridge",
-    InputProblem.UNKNOWN: "bytes with no known framing: is this the IMU's port?",
+    InputProblem.UNKNOWN: "bytes but no known framing: is this the IMU's port?",
 }
 
 

@@ -181,7 +181,7 @@ class Pipeline:
             self._send_text(out)
         problem = self.input_watch.check(now)
         if problem is not None:
-            self.warn(f"IMU input unusable, no frame decodes: {describe(problem)}")
+            self.warn(f"IMU input unusable ({problem.value}?): {describe(problem)}")
             self._report_health(now)
         if now - self._last_health_s >= self.settings.health_interval_s:
             self._report_health(now)

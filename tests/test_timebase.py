@@ -1,5 +1,7 @@
 """Firmware time unwrapping and mapping onto the bridge clock."""
 
+from itertools import pairwise
+
 import pytest
 
 from bridge.timebase import Timebase
@@ -79,7 +81,7 @@ def test_text_batches_are_spread_causally_at_the_rate():
         assert batch[-1] <= arrival
         assert batch[0] >= arrival - 8 * 0.005 - tb.settings.text_max_lag_s
         stamps += batch
-    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    steps = [b - a for a, b in pairwise(stamps)]
     assert min(steps) > 0
     assert steps[-100:] == pytest.approx([0.005] * 100, abs=2e-4)
 
@@ -93,7 +95,7 @@ def test_text_burst_after_a_stall_is_compressed_not_ahead():
     tb.begin_batch(0.55, 30)
     batch = [tb.stamp(None, 0.55)[0] for _ in range(30)]
     assert last < batch[0] and batch[-1] <= 0.55
-    assert all(b > a for a, b in zip(batch, batch[1:]))
+    assert all(b > a for a, b in pairwise(batch))
 
 
 def test_frozen_firmware_clock_falls_back_to_arrival_and_recovers():
@@ -108,7 +110,7 @@ def test_frozen_firmware_clock_falls_back_to_arrival_and_recovers():
         assert dt == pytest.approx(0.005)  # never 0
         times.append(t)
     assert tb.clock_frozen and tb.clock_faults == 1
-    assert all(b > a for a, b in zip(times, times[1:]))  # streams keep moving
+    assert all(b > a for a, b in pairwise(times))  # streams keep moving
     assert times[-1] == pytest.approx(1.0 + 99 * 0.005, abs=0.03)
     # The clock runs again (from wherever it is now): one restart, then normal dt.
     dts = []

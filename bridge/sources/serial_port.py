@@ -55,14 +55,18 @@ class SerialSettings:
     double-speed mode: UBRR 3 gives 500000 exactly, while 115200 needs UBRR 16, which gives
     117647, 2.1 % fast) and on CH340/FT232 USB converters; the 2015 text firmware uses 115200
     (docs/HARDWARE.md). Reconnect backoff doubles from ``reconnect_initial_s`` to at
-    most ``reconnect_max_s`` seconds between attempts. ``write_timeout_s`` bounds how long one
-    host command may wait for the OS buffer before it is dropped and counted.
+    most ``reconnect_max_s`` seconds between attempts: 0.5 s, so data resumes within about half
+    a second of the device coming back however long it was gone (an attempt is one failed
+    ``stat`` of a missing path). Every attempt opens ``port`` by name, so a symlink
+    (/dev/serial/by-id/...) is resolved again and follows the device to its new node.
+    ``write_timeout_s`` bounds how long one host command may wait for the OS buffer before it
+    is dropped and counted.
     """
 
     port: str
     baud: int = 500000
     reconnect_initial_s: float = 0.2
-    reconnect_max_s: float = 5.0
+    reconnect_max_s: float = 0.5
     write_timeout_s: float = 0.5
 
 
@@ -335,7 +339,9 @@ class SerialSource:
                 return None
             self._port = port
         self.reconnect_count += 1
-        message = f"{self._settings.port} reconnected"
+        path = self._settings.port
+        node = os.path.realpath(path)
+        message = f"{path} reconnected" + (f" (now {node})" if node != path else "")
         log.warning("%s", message)
         self._events.push(SourceEventKind.RECONNECTED, message)
         return port
