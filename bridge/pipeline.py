@@ -136,6 +136,7 @@ class Pipeline:
         self._clock_frozen = False
         self._restarts_seen = 0
         self._estimate_fault_s = -math.inf
+        self._invalid_sample_s = -math.inf
         self._last_warned: dict[str, float] = {}
         self._recording = (False, True)
 
@@ -209,7 +210,7 @@ class Pipeline:
         restarts = self.decoder.stats.device_restarts
         if restarts != self._restarts_seen:
             self._restarts_seen = restarts
-            self.warn("IMU restarted: its sequence and clock started again")
+            self.warn("IMU restarted (sequence and clock from 0)")
 
     def _send_text(self, out: TextOut) -> None:
         """A device text (or the summary of suppressed ones), logged and sent."""
@@ -250,10 +251,13 @@ class Pipeline:
             self._follow_measured_rate()
         if not (np.isfinite(sample.gyro_rads).all() and np.isfinite(sample.accel_mps2).all()):
             self.stats.samples_invalid += 1
-            self._estimate_fault_s = raw.arrival_s
-            self._warn_every(
-                "invalid", "calibrated IMU sample is not finite (check the calibration): not used"
-            )
+            self.stats.last_sample_s = raw.arrival_s  # the device is not silent
+            now = self.clock()
+            first = now - self._invalid_sample_s >= self.settings.link_timeout_s
+            self._invalid_sample_s = now
+            self._warn_every("invalid", "IMU samples not finite: check the calibration")
+            if first:
+                self._report_health(now)
             return
         estimate = self._estimate(sample, dt_s, time_s)
         self.last_estimate = estimate
@@ -264,15 +268,20 @@ class Pipeline:
             self.estimate_sink(sample, estimate)
 
     def _estimate(self, sample: ImuSample, dt_s: float, time_s: float) -> Estimate:
-        """The estimator's update; an output that is not finite resets it (with a warning, AHRS
-        unhealthy for a while) and the sample goes to the fresh estimator instead."""
-        self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
-        estimate = self.estimator.estimate(time_s)
-        if _finite(estimate):
-            return estimate
+        """The estimator's update; an output that is not finite (or an estimator that fails on
+        a state gone non-finite) resets it, with a warning and AHRS unhealthy for a while, and
+        the sample goes to the fresh estimator instead."""
+        try:
+            self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
+            estimate = self.estimator.estimate(time_s)
+            if _finite(estimate):
+                return estimate
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            log.warning("estimator failed: %s", exc)
         self.stats.estimate_resets += 1
         self._estimate_fault_s = self.clock()
         self._warn_every("estimate", "estimate became non-finite: estimator reset")
+        self._report_health(self.clock())
         self.estimator.reset()
         self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
         return self.estimator.estimate(time_s)
@@ -282,7 +291,8 @@ class Pipeline:
         if frozen != self._clock_frozen:
             self._clock_frozen = frozen
             if frozen:
-                self.warn("IMU clock frozen (its time does not advance): using arrival times")
+                self.warn("IMU clock frozen: stamping by arrival time")
+                self._report_health(self.clock())
             else:
                 log.info("IMU clock running again")
                 self.endpoint.statustext(MAV_SEVERITY_NOTICE, "IMU clock running again")
@@ -404,7 +414,9 @@ class Pipeline:
         total = lost + received
         drop = 0 if total <= 0 else min(10000, round(10000 * lost / total))
         problem = self.input_watch.problem
-        clock_ok = not self.timebase.clock_frozen
+        samples_ok = (
+            not self.timebase.clock_frozen and now - self._invalid_sample_s >= s.link_timeout_s
+        )
         estimate_ok = now - self._estimate_fault_s >= s.health_interval_s
         reason = ""
         if not self.source.connected:
@@ -413,17 +425,19 @@ class Pipeline:
             reason = f"unusable input: {problem.value}"
         elif not receiving:
             reason = "device silent"
-        elif not clock_ok:
+        elif self.timebase.clock_frozen:
             reason = "device clock frozen"
+        elif not samples_ok:
+            reason = "calibrated samples not finite"
         elif not estimate_ok:
             reason = "estimate not finite"
         return LinkHealth(
             device_connected=receiving,
-            gyro_healthy=receiving and clock_ok,
-            accel_healthy=receiving and clock_ok,
+            gyro_healthy=receiving and samples_ok,
+            accel_healthy=receiving and samples_ok,
             mag_present=mag_present,
-            mag_healthy=mag_ok and clock_ok,
-            ahrs_healthy=receiving and clock_ok and estimate_ok,
+            mag_healthy=mag_ok and samples_ok,
+            ahrs_healthy=receiving and samples_ok and estimate_ok,
             errors_comm=stats.frames_corrupt,
             drop_rate_comm=drop,
             samples_lost=stats.samples_lost,
