@@ -189,3 +189,15 @@ def test_non_finite_calibration_is_reported_not_fed_to_the_estimator(tmp_path) -
         assert got.of("SYS_STATUS")[-1].onboard_control_sensors_health & (SENSORS | AHRS) == 0
     finally:
         bridge.close()
+
+
+@pytest.mark.parametrize(
+    ("health", "state"),
+    [
+        (LinkHealth(device_connected=True, gyro_healthy=True, accel_healthy=True), 4),
+        (LinkHealth(device_connected=True, gyro_healthy=False, accel_healthy=False), 5),
+        (LinkHealth(device_connected=False, gyro_healthy=True, accel_healthy=True), 5),
+    ],
+)
+def test_heartbeat_is_critical_while_the_inertial_sensors_are_unusable(health, state) -> None:
+    assert status_messages.heartbeat(health).system_status == state

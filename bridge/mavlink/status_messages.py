@@ -36,9 +36,12 @@ itself (every parameter goes out as REAL32, see ``bridge.mavlink.params``)."""
 
 
 def system_state(health: LinkHealth | None, calibrating: bool = False) -> int:
-    """HEARTBEAT.system_status: CRITICAL while the device link is down, CALIBRATING while a
-    calibration runs, BOOT before the first health report, else ACTIVE."""
-    if health is not None and not health.device_connected:
+    """HEARTBEAT.system_status: CRITICAL while the device link is down or its gyro or
+    accelerometer unusable (a frozen device clock, samples that are not finite), CALIBRATING
+    while a calibration runs, BOOT before the first health report, else ACTIVE."""
+    if health is not None and not (
+        health.device_connected and health.gyro_healthy and health.accel_healthy
+    ):
         return int(M.MAV_STATE_CRITICAL)
     if calibrating:
         return int(M.MAV_STATE_CALIBRATING)

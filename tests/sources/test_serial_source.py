@@ -241,3 +241,37 @@ def test_read_before_open_is_a_usage_error(pty: Pty) -> None:
         source.read(0.01)
     source.write(b"x")  # nothing to send to yet: dropped and counted
     assert source.write_bytes_dropped == 1
+
+
+def test_reconnect_follows_the_symlink_to_a_new_node(pty: Pty) -> None:
+    """A by-id symlink moved to a new device node: each attempt resolves the path again, and
+    the attempts are at most ``reconnect_max_s`` apart however long the device was gone."""
+    source = SerialSource(SerialSettings(port=str(pty.link)))
+    assert source.settings.reconnect_max_s <= 0.5
+    source.open()
+    try:
+        old_node = os.path.realpath(pty.link)
+        pty.unplug()
+        end = time.monotonic() + 2.0  # gone long enough for the backoff to reach its cap
+        while time.monotonic() < end:
+            assert source.read(0.05) == b""
+        held = [os.openpty()]  # until the freed node is taken: the device gets another
+        while os.ttyname(held[-1][1]) != old_node and len(held) < 50:
+            held.append(os.openpty())
+        pty.plug()
+        for fds in held:
+            for fd in fds:
+                os.close(fd)
+        new_node = os.path.realpath(pty.link)
+        assert new_node != old_node
+        back = time.monotonic()
+        while not source.connected and time.monotonic() < back + 5.0:
+            source.read(0.01)
+        assert source.connected
+        assert time.monotonic() - back < 2.0  # within one capped backoff, with slack
+        events = [e for e in source.drain_events() if e.kind is SourceEventKind.RECONNECTED]
+        assert len(events) == 1 and events[0].message.endswith(f"(now {new_node})")
+        os.write(pty.master, b"new node")
+        assert read_until(source, 8) == b"new node"
+    finally:
+        source.close()
