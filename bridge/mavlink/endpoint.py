@@ -13,8 +13,11 @@ The pipeline drives it from one thread (it is not thread-safe):
   session's progress.
 
 Which messages exist, what drives them and their default rates is the registry
-(``bridge.mavlink.registry``). Streams go to every connection, each with its own rates;
-replies go to the connection the request came in on.
+(``bridge.mavlink.registry``). Streams go to every client (``bridge.mavlink.clients``: a
+serial, TCP or udpout output's far end, or each ground station a udpin output heard from
+lately), each with its own rates; replies go to the client the request came from. Every
+client's packets are rate-limited before they are parsed, and every decoded message passes
+``_authorized`` before it is handled; ``stats`` counts what was rejected.
 
 ``attach_tlog(writer)`` logs the traffic in a MAVLink tlog: every message the endpoint sends,
 once however many connections it went to (the first connection's packet, as MAVProxy logs what
@@ -36,11 +39,13 @@ import numpy as np
 from bridge.mavlink import commands, ftp, messages, registry, status_messages
 from bridge.mavlink.calibration_protocol import CalibrationProtocol
 from bridge.mavlink.calibration_run import COMMANDS as CALIBRATION_COMMANDS
-from bridge.mavlink.connection import EndpointError, open_connection, read_pending
+from bridge.mavlink.clients import Client
+from bridge.mavlink.connection import EndpointError
 from bridge.mavlink.endpoint_settings import DEFAULT_ENDPOINT_SETTINGS, EndpointSettings
-from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog
+from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog, open_link
 from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
+from bridge.mavlink.stream_requests import log_interval_request, request_data_stream
 from bridge.mavlink.streams import StreamSchedule
 from bridge.parameter_table import ParameterTable
 from bridge.records import CalibrationProgress, Estimate, ImuSample, LinkHealth
@@ -103,7 +108,7 @@ class MavlinkEndpoint:
         self._params = ParameterServer(self, *ids)
         self._calibration = CalibrationProtocol(self, *ids)
         self._state.calibration = self._calibration
-        self._handlers: dict[str, Callable[[Link, Any, list[EndpointRequest]], None]] = {
+        self._handlers: dict[str, Callable[[Client, Any, list[EndpointRequest]], None]] = {
             "COMMAND_LONG": lambda link, m, r: self._command(
                 link, commands.from_command_long(m), r
             ),
@@ -146,12 +151,19 @@ class MavlinkEndpoint:
         links: list[Link] = []
         try:
             for url in outputs:
-                conn = open_connection(url, self._settings.system_id, self._settings.component_id)
-                schedule = StreamSchedule(self._settings.default_rates_hz(), self._sample_period_s)
-                links.append(Link(url, conn, schedule, self._build_once, self._traffic))
+                links.append(
+                    open_link(
+                        url,
+                        self._settings,
+                        self._new_schedule,
+                        self._build_once,
+                        self._traffic,
+                        self._clock(),
+                    )
+                )
         except EndpointError:
             for link in links:
-                link.conn.close()
+                link.close()
             raise
         self._links = links
         self._open = True
@@ -162,7 +174,7 @@ class MavlinkEndpoint:
             return
         for link in self._links:
             try:
-                link.conn.close()
+                link.close()
             except OSError as exc:
                 log.warning("closing MAVLink connection %s: %s", link.url, exc)
         self._open = False
@@ -185,8 +197,8 @@ class MavlinkEndpoint:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"sample rate must be a positive number of Hz, got {rate_hz!r}")
         self._sample_period_s = 1.0 / rate_hz
-        for link in self._links:
-            link.schedule.set_sample_period(self._sample_period_s)
+        for client in self._clients():
+            client.schedule.set_sample_period(self._sample_period_s)
 
     def set_health(self, health: LinkHealth) -> None:
         """The device link's health, reported in HEARTBEAT.system_status and SYS_STATUS."""
@@ -214,8 +226,8 @@ class MavlinkEndpoint:
             )
         self._settings = settings
         rates = settings.default_rates_hz()
-        for link in self._links:
-            link.schedule.set_default_rates(rates)
+        for client in self._clients():
+            client.schedule.set_default_rates(rates)
 
     def set_parameters(self, table: ParameterTable) -> None:
         """The parameters PARAM_REQUEST_LIST, PARAM_REQUEST_READ and PARAM_SET serve; the
@@ -259,7 +271,7 @@ class MavlinkEndpoint:
                 changed = (*changed, change_id)
         now_s = sample.time_s
         built: dict[tuple[int, bool], Any] = {}
-        for link in self._links:
+        for link in self._clients():
             schedule = link.schedule
             for msg_id, mag_flagged, build in _SAMPLE_PLAN:
                 if not schedule.due(msg_id, now_s) and not (
@@ -287,16 +299,17 @@ class MavlinkEndpoint:
         now_s = self._clock()
         state = self._state
         built: dict[int, Any] = {}
-        for link in self._links:
+        clients = self._clients()
+        for client in clients:
             for row in registry.CLOCK_ROWS:
-                if not link.schedule.due(row.msg_id, now_s):
+                if not client.schedule.due(row.msg_id, now_s):
                     continue
                 msg = built.get(row.msg_id, _MISSING)
                 if msg is _MISSING:
                     msg = built[row.msg_id] = row.build(state, now_s, False)
                 if msg is not None:
-                    link.send(msg)
-        self._params.pump(now_s, self._links)
+                    client.send(msg)
+        self._params.pump(now_s, clients)
         self._calibration.tick(now_s)
         if self._traffic.writer is not None:
             self._traffic.writer.flush_if_due()
@@ -308,29 +321,15 @@ class MavlinkEndpoint:
         if not self._open:
             return requests
         self._traffic.new_round()
+        now_s = self._clock()
         for link in self._links:
-            result = read_pending(link.conn)
-            if result.bad_packets:
-                if link.bad_packets == 0:
-                    log.warning(
-                        "ignoring undecodable data on MAVLink connection %s (counted in stats)",
-                        link.url,
-                    )
-                link.bad_packets += result.bad_packets
-            if result.errors:
-                link.receive_errors += len(result.errors)
-                if result.errors[0] != link.last_receive_error:
-                    link.last_receive_error = result.errors[0]
-                    log.warning("reading MAVLink connection %s: %s", link.url, result.errors[0])
-            link.packets_received += len(result.messages)
-            us = (self._settings.system_id, self._settings.component_id)
-            for msg in result.messages:
-                if (msg.get_srcSystem(), msg.get_srcComponent()) == us:
-                    continue  # our own packets looped back
-                self._traffic.received(msg)
+            received = link.receive(now_s, self._authorized)
+            for gone in received.forgotten:
+                self._params.forget(gone)
+            for client, msg in received.messages:
                 handler = self._handlers.get(msg.get_type())
                 if handler is not None:
-                    handler(link, msg, requests)
+                    handler(client, msg, requests)
         requests.extend(self._calibration.due_requests(self._clock()))
         return requests
 
@@ -351,17 +350,17 @@ class MavlinkEndpoint:
 
     # links.Outbox, for the parameter and calibration protocols
 
-    def send(self, link: Link | None, msg: Any) -> None:
-        """``msg`` on ``link``, or on every connection when ``link`` is None."""
+    def send(self, link: Client | None, msg: Any) -> None:
+        """``msg`` to client ``link``, or to every client when ``link`` is None."""
         if not self._open:
             return
         if link is None:
             self._traffic.new_round()
-        for target in self._links if link is None else (link,):
+        for target in self._clients() if link is None else (link,):
             target.send(msg)
 
-    def text(self, severity: int, text: str, link: Link | None = None) -> None:
-        """STATUSTEXT ``text`` on ``link``, or on every connection when ``link`` is None."""
+    def text(self, severity: int, text: str, link: Client | None = None) -> None:
+        """STATUSTEXT ``text`` to client ``link``, or to every client when ``link`` is None."""
         severity = min(max(int(severity), 0), 7)
         text_id = 0
         if len(status_messages.split_statustext(text)) > 1:
@@ -376,12 +375,32 @@ class MavlinkEndpoint:
 
     # internals
 
+    def _clients(self) -> list[Client]:
+        """Every client of every output, in output order."""
+        return [client for link in self._links for client in link.clients]
+
+    def _new_schedule(self) -> StreamSchedule:
+        """A new client's stream schedule: the configured defaults."""
+        s = self._settings
+        return StreamSchedule(
+            s.default_rates_hz(),
+            self._sample_period_s,
+            min_clock_interval_s=1.0 / s.clock_stream_max_hz,
+        )
+
+    def _authorized(self, client: Client, msg: Any) -> bool:
+        """Whether ``msg`` from ``client`` may be handled; every decoded message passes here
+        before any handler (commands, PARAM_SET, calibration ACKs, stream requests). A refused
+        one is counted in ``stats.packets_rejected``. The place for MAVLink 2 signing checks
+        (``client.mav`` is the client's own pymavlink object); everything is accepted now."""
+        return True
+
     def _for_us(self, target_system: int, target_component: int) -> bool:
         return commands.addressed_to_us(
             target_system, target_component, self._settings.system_id, self._settings.component_id
         )
 
-    def _build_once(self, link: Link, msg_id: int) -> tuple[int, Any | None]:
+    def _build_once(self, link: Client, msg_id: int) -> tuple[int, Any | None]:
         """A one-shot message for REQUEST_MESSAGE, with the MAV_RESULT to acknowledge."""
         row = registry.BY_ID.get(msg_id)
         if row is None:
@@ -393,7 +412,9 @@ class MavlinkEndpoint:
             link.highres_mag_seq = state.mag_seq
         return row.answer_request(state, self._clock(), mag_updated)
 
-    def _command(self, link: Link, cmd: commands.Command, requests: list[EndpointRequest]) -> None:
+    def _command(
+        self, link: Client, cmd: commands.Command, requests: list[EndpointRequest]
+    ) -> None:
         if not self._for_us(cmd.target_system, cmd.target_component):
             return
         sender = (cmd.source_system, cmd.source_component)
@@ -405,6 +426,11 @@ class MavlinkEndpoint:
             requests.extend(outcome.requests)
             return
         result = commands.handle_command(cmd, link, self._settings.component_id)
+        if (
+            cmd.command == commands.MAV_CMD_SET_MESSAGE_INTERVAL
+            and result.result == commands.MAV_RESULT_ACCEPTED
+        ):
+            log_interval_request(link, int(cmd.params[0]), cmd.params[1])
         link.send(status_messages.command_ack(cmd.command, result.result, *sender))
         for reply in result.replies:
             link.send(reply)
@@ -414,33 +440,18 @@ class MavlinkEndpoint:
             self._state.estimator_resets += 1
             requests.append(ResetEstimator(*sender, link.url))
 
-    def _request_data_stream(self, link: Link, msg: Any) -> None:
+    def _request_data_stream(self, link: Client, msg: Any) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
             return
-        group = int(msg.req_stream_id)
-        if group == registry.DATA_STREAM_ALL:
-            msg_ids = [i for ids in registry.DATA_STREAM_GROUPS.values() for i in ids]
-        elif group in registry.DATA_STREAM_GROUPS:
-            msg_ids = list(registry.DATA_STREAM_GROUPS[group])
-        else:
-            log.debug("REQUEST_DATA_STREAM for group %d, which we do not send", group)
-            return
-        rate_hz: float | None
-        if msg.start_stop == 0:
-            rate_hz = 0.0
-        elif msg.req_message_rate == 0:
-            rate_hz = None  # "start" without a rate: the configured defaults
-        else:
-            rate_hz = float(msg.req_message_rate)
-        link.schedule.set_group_rate(msg_ids, rate_hz)
+        request_data_stream(link, msg, self._settings.accept_request_data_stream)
 
-    def _ping(self, link: Link, msg: Any) -> None:
+    def _ping(self, link: Client, msg: Any) -> None:
         # A request has targets 0; a PING with targets is someone's response: not for us.
         if msg.target_system == 0 and msg.target_component == 0:
             sender = (msg.get_srcSystem(), msg.get_srcComponent())
             link.send(status_messages.ping_reply(msg.time_usec, msg.seq, *sender))
 
-    def _ftp(self, link: Link, msg: Any) -> None:
+    def _ftp(self, link: Client, msg: Any) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
             return
         answer = ftp.reply(msg)

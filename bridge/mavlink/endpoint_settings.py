@@ -22,6 +22,17 @@ class EndpointSettings:
     whenever the flags change (unless its stream is off); ``mag_cal_progress_rate_hz``
     MAG_CAL_PROGRESS, sent only while a compass calibration runs (ArduPilot's ground stations
     expect about 10 Hz). Which message each rate drives is in ``bridge.mavlink.registry``.
+
+    Who may talk to it: a udpin output serves at most ``max_clients`` ground stations at once
+    (a sender beyond that is ignored, counted and logged once) and forgets one it has not heard
+    a valid packet from for ``client_timeout_s`` seconds; every sender's packets are handled at
+    most ``client_messages_per_s`` per second on average, ``client_message_burst`` at once
+    (the rest is dropped and counted), so one sender's flood costs nobody else.
+    ``accept_request_data_stream`` False ignores REQUEST_DATA_STREAM (MAVProxy sends "all
+    streams at 4 Hz" about 15 s after it connects unless told ``set streamrate -1``; that
+    request then slows that ground station's streams). ``clock_stream_max_hz`` caps what a
+    ground station may ask of a clock-driven stream (HEARTBEAT, SYS_STATUS, ...); sample-driven
+    streams are capped at the device's sample rate.
     """
 
     outputs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
@@ -35,6 +46,12 @@ class EndpointSettings:
     mag_heading_rate_hz: float = 1.0
     estimator_flags_rate_hz: float = 1.0
     mag_cal_progress_rate_hz: float = 10.0
+    max_clients: int = 8
+    client_timeout_s: float = 5.0
+    client_messages_per_s: float = 200.0
+    client_message_burst: int = 400
+    accept_request_data_stream: bool = True
+    clock_stream_max_hz: float = 50.0
 
     def __post_init__(self) -> None:
         if isinstance(self.outputs, str):
@@ -43,6 +60,16 @@ class EndpointSettings:
             value = getattr(self, name)
             if not (1 <= value <= 255):
                 raise ValueError(f"{name} must be 1..255, got {value}")
+        if not (1 <= self.max_clients <= 1000):
+            raise ValueError(f"max_clients must be 1..1000, got {self.max_clients}")
+        for name in ("client_timeout_s", "client_messages_per_s", "clock_stream_max_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if self.client_message_burst < 1:
+            raise ValueError(
+                f"client_message_burst must be at least 1 packet, got {self.client_message_burst}"
+            )
         for name in rate_fields():
             rate = getattr(self, name)
             if not (math.isfinite(rate) and rate >= 0):

@@ -164,7 +164,8 @@ class ParameterServer:
         self._outbox = outbox
         self._ids = (system_id, component_id)
         self._table: ParameterTable | None = None
-        self._lists: dict[str, _ListState] = {}
+        self._lists: dict[Any, _ListState] = {}
+        """Lists in progress, by client (a ``Client`` is hashed by identity)."""
         self._pending: dict[str, _Pending] = {}
 
     @property
@@ -194,10 +195,14 @@ class ParameterServer:
         return msg.target_system in (0, system) and msg.target_component in (0, component)
 
     def _list_state(self, link: Any) -> _ListState:
-        state = self._lists.get(link.url)
+        state = self._lists.get(link)
         if state is None:
-            state = self._lists[link.url] = _ListState(params_per_s(link.url))
+            state = self._lists[link] = _ListState(params_per_s(link.url))
         return state
+
+    def forget(self, link: Any) -> None:
+        """``link`` (a client) is gone: drop its list in progress."""
+        self._lists.pop(link, None)
 
     def handle_request_list(self, link: Any, msg: Any) -> None:
         """PARAM_REQUEST_LIST: every parameter, 0-based, paced on this connection (a list
@@ -288,7 +293,7 @@ class ParameterServer:
             return
         count = len(table)
         for link in links:
-            state = self._lists.get(link.url)
+            state = self._lists.get(link)
             if state is None or state.next_index is None:
                 continue
             if state.last_s is not None and now_s > state.last_s:

@@ -10,7 +10,9 @@ the stream is more than one interval late (a gap in the samples, a new interval)
 interval``. 50 Hz from 200 Hz samples is therefore exactly every 4th sample, with no beating. A
 sample that is early by less than half a sample period counts as on time, so jittery arrival
 stamps still pick the nearest sample. Sample-driven intervals are clamped to the sample period:
-the device cannot be sampled faster than it runs.
+the device cannot be sampled faster than it runs. Clock-driven intervals are clamped to
+``min_clock_interval_s`` (``EndpointSettings.clock_stream_max_hz``): ``tick`` runs at about that
+rate, and a request for 1 us of HEARTBEAT must not cost more than that.
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ class StreamSchedule:
 
     ``default_rates_hz`` maps message id -> default rate (0 = off by default); it also defines
     which ids this schedule knows. ``sample_period_s`` (None while unknown) clamps the intervals
-    of the ``sample_driven`` ids (by default the registry's sample-driven rows).
+    of the ``sample_driven`` ids (by default the registry's sample-driven rows),
+    ``min_clock_interval_s`` (s) those of the others.
     """
 
     def __init__(
@@ -62,6 +65,7 @@ class StreamSchedule:
         default_rates_hz: dict[int, float],
         sample_period_s: float | None = None,
         sample_driven: frozenset[int] = SAMPLE_DRIVEN,
+        min_clock_interval_s: float = 0.0,
     ):
         self._streams: dict[int, _StreamState] = {}
         for msg_id, rate_hz in default_rates_hz.items():
@@ -72,6 +76,7 @@ class StreamSchedule:
                 sample_driven=msg_id in sample_driven,
             )
         self._sample_period_s = sample_period_s
+        self._min_clock_interval_s = min_clock_interval_s
 
     def knows(self, msg_id: int) -> bool:
         return msg_id in self._streams
@@ -94,8 +99,11 @@ class StreamSchedule:
         interval = state.requested_interval_s
         if interval is None:
             return None
-        if state.sample_driven and self._sample_period_s is not None:
-            interval = max(interval, self._sample_period_s)
+        if state.sample_driven:
+            if self._sample_period_s is not None:
+                interval = max(interval, self._sample_period_s)
+        else:
+            interval = max(interval, self._min_clock_interval_s)
         return interval
 
     def interval_us(self, msg_id: int) -> int:

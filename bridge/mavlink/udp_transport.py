@@ -1,0 +1,134 @@
+"""The endpoint's own UDP sockets: one per udpin/udpout output, read a datagram at a time.
+
+pymavlink's ``mavudp`` keeps every address that ever sent a udpin socket a byte as a client
+for good, and binds a udpout socket on every interface, where anyone who finds the port can
+send it commands. Here a udpin socket only receives; which senders are clients is decided
+by the output (``bridge.mavlink.links``). A udpout socket is bound to the address of the
+interface that reaches its destination and connected to that destination, so the kernel
+delivers it nothing from anyone else (and ``receive`` checks the sender again).
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from typing import Any
+
+from bridge.mavlink.connection import ConnectionSpec, EndpointError
+
+MAX_DATAGRAM_BYTES = 2048
+"""Bytes read of one datagram (the rest is discarded by the kernel): a MAVLink 2 packet is at
+most 280 bytes, so this holds several, and bounds the work one datagram can cause."""
+
+Address = tuple[str, int]
+
+
+class DatagramWriter:
+    """The ``file`` a client's pymavlink ``MAVLink`` object writes to: one datagram per
+    packet, to ``address`` (None: the socket's connected destination)."""
+
+    def __init__(self, sock: socket.socket, address: Address | None):
+        self._sock = sock
+        self._address = address
+
+    def write(self, data: bytes) -> None:
+        if self._address is not None:
+            self._sock.sendto(data, self._address)
+            return
+        try:
+            self._sock.send(data)
+        except ConnectionRefusedError:
+            # An ICMP "port unreachable" for an earlier datagram (nobody listens there yet) is
+            # reported on this call, which then sent nothing: send once more.
+            self._sock.send(data)
+
+
+class UdpSocket:
+    """One output's socket. ``destination`` is set for udpout (the only address it accepts)."""
+
+    def __init__(self, spec: ConnectionSpec):
+        self.spec = spec
+        self.destination: Address | None = None
+        try:
+            addresses = socket.getaddrinfo(spec.host, spec.port, socket.AF_INET, socket.SOCK_DGRAM)
+        except socket.gaierror as exc:
+            raise EndpointError(
+                f"cannot resolve host {spec.host!r} in MAVLink connection {spec.url!r}: "
+                f"{exc.strerror}"
+            ) from None
+        sockaddr = addresses[0][4]
+        address: Address = (str(sockaddr[0]), int(sockaddr[1]))
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if spec.kind == "udpin":
+                sock.bind(address)  # no SO_REUSEADDR: a busy port is an error, not shared
+            else:
+                sock.bind((_source_address(address), 0))
+                sock.connect(address)
+                self.destination = address
+            sock.setblocking(False)
+        except OSError as exc:
+            sock.close()
+            raise _open_failure(spec, exc) from None
+        self.sock = sock
+
+    @property
+    def local_address(self) -> Address:
+        host, port = self.sock.getsockname()[:2]
+        return (str(host), int(port))
+
+    def writer(self, address: Address | None) -> DatagramWriter:
+        return DatagramWriter(self.sock, address)
+
+    def receive(self) -> tuple[bytes, Address] | None:
+        """The next datagram and its sender, or None when nothing waits; raises ``OSError``
+        for a receive error other than "nobody listens at the destination yet"."""
+        while True:
+            try:
+                data, sender = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return None
+            except ConnectionRefusedError:
+                continue  # a udpout destination that is not listening (yet): not an error
+            address: Address = (str(sender[0]), int(sender[1]))
+            if self.destination is not None and address != self.destination:
+                continue  # a connected socket gets nothing else; never trust that blindly
+            return data, address
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _source_address(destination: Address) -> str:
+    """The local address the kernel sends from to reach ``destination`` (a connected UDP
+    socket sends nothing, it only asks the routing table)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.connect(destination)
+        return str(probe.getsockname()[0])
+
+
+def _open_failure(spec: ConnectionSpec, exc: OSError) -> EndpointError:
+    if exc.errno == errno.EADDRINUSE:
+        return EndpointError(
+            f"UDP port {spec.port} on {spec.host} is already in use (MAVLink connection "
+            f"{spec.url!r}): is another bridge or ground station bound to it?"
+        )
+    if spec.kind == "udpin":
+        return EndpointError(
+            f"cannot listen on UDP {spec.host}:{spec.port} for MAVLink connection {spec.url!r}: "
+            f"{exc.strerror or exc}"
+        )
+    return EndpointError(
+        f"cannot send to UDP {spec.host}:{spec.port} (MAVLink connection {spec.url!r}): "
+        f"{exc.strerror or exc}"
+    )
+
+
+def new_mav(writer: Any, system_id: int, component_id: int) -> Any:
+    """A pymavlink ``MAVLink`` object in the bridge's dialect, writing to ``writer``, that turns
+    undecodable input into BAD_DATA instead of raising."""
+    from pymavlink import mavutil
+
+    mav = mavutil.mavlink.MAVLink(writer, srcSystem=system_id, srcComponent=component_id)
+    mav.robust_parsing = True
+    return mav
