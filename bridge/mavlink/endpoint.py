@@ -99,6 +99,8 @@ class MavlinkEndpoint:
         self._open = False
         self._sample_period_s: float | None = None
         self._text_id = 0
+        self._handler_failures = 0
+        """Messages a handler failed on (logged with the traceback the first time)."""
         self._state = registry.Published()
         """What the message builders read."""
         self._last_change: list[Hashable] = [_MISSING] * len(_CHANGE_PLAN)
@@ -328,8 +330,15 @@ class MavlinkEndpoint:
                 self._params.forget(gone)
             for client, msg in received.messages:
                 handler = self._handlers.get(msg.get_type())
-                if handler is not None:
+                if handler is None:
+                    continue
+                try:
                     handler(client, msg, requests)
+                except Exception:  # a packet nobody foresaw must not stop the bridge
+                    link.refused += 1
+                    self._handler_failures += 1
+                    report = log.exception if self._handler_failures == 1 else log.debug
+                    report("MAVLink %s from %s could not be handled", msg, client.name)
         requests.extend(self._calibration.due_requests(self._clock()))
         return requests
 

@@ -338,6 +338,7 @@ class Link:
         assert self.udp is not None
         mav = new_mav(self.udp.writer(address), s.system_id, s.component_id)
         client = self._new_client(address, mav, now_s)
+        client.limiter.take(now_s)  # its first datagram counts against its own share too
         before = len(out.messages)
         for msg in self._parse(mav, data, count=False):
             self._accept(client, msg, now_s, authorized, out)
