@@ -17,10 +17,11 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from bridge import __version__
+from bridge import cli_checks as checks
 from bridge.cli_offline import add_offline_parsers, cmd_estimate
 from bridge.cli_remote import add_remote_parsers, cmd_remote
 from bridge.cli_replay import add_replay_parser, cmd_replay
-from bridge.cli_run import EXIT_FAILURE, EXIT_USAGE, add_run_parser, cmd_run, positive_float
+from bridge.cli_run import EXIT_FAILURE, EXIT_USAGE, add_run_parser, cmd_run
 from bridge.cli_tui import add_tui_parser, cmd_tui
 
 if TYPE_CHECKING:
@@ -51,7 +52,7 @@ Flash a Nano with `make -C "$(imu-bridge firmware where --source)" flash PORT=/d
 
 def build_parser() -> argparse.ArgumentParser:
 
-    parser = argparse.ArgumentParser(
+    parser: argparse.ArgumentParser = checks.OneLineParser(
         prog="imu-bridge",
         description="Turn an MPU-9250 on an Arduino (or the built-in simulator) into a MAVLink "
         "IMU: calibrated sensor data and fused attitude, heading and position over UDP.",
@@ -75,11 +76,14 @@ def build_parser() -> argparse.ArgumentParser:
     heading.add_argument("--deg", action="store_true", help="print degrees instead of radians")
     heading.add_argument(
         "--connect",
+        type=checks.connection_string,
         default="udpin:127.0.0.1:14550",
         metavar="URL",
         help="where to reach the bridge (default udpin:127.0.0.1:14550)",
     )
-    heading.add_argument("--timeout", type=positive_float, default=5.0, help="seconds to wait")
+    heading.add_argument(
+        "--timeout", type=checks.positive_seconds, default=5.0, help="seconds to wait"
+    )
 
     add_tui_parser(sub, HEADING_EPILOG.replace("imu-bridge heading", "imu-bridge tui"))
     firmware = sub.add_parser(
@@ -96,7 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--source", action="store_true", help="with where: print only the sources folder"
     )
     firmware.add_argument(
-        "--repo", metavar="DIR", help="an imu-bridge checkout to use (default: see below)"
+        "--repo",
+        type=checks.existing_folder,
+        metavar="DIR",
+        help="an imu-bridge checkout to use (default: see below)",
     )
     return parser
 
@@ -116,10 +123,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in ("calibrate", "param"):
         return cmd_remote(args)
     if args.command == "tui":
+        if args.sim:
+            problem = _check_sim_bridge(parser, args)
+            if problem is not None:
+                return problem
         return cmd_tui(args)
     if args.command == "firmware":
         return cmd_firmware(args)
     return cmd_heading(args)
+
+
+def _check_sim_bridge(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int | None:
+    """``tui --sim``: the bridge's command line is checked like any other before the TUI
+    starts it (a bad ``--sim-arg`` exits here, naming the ``run`` flag); the exit status on a
+    problem, else None."""
+    from bridge.cli_tui import bridge_command
+
+    try:
+        command = bridge_command(args.connect, list(args.sim_arg))
+    except ValueError as exc:
+        return checks.usage_error("imu-bridge tui", str(exc))
+    parser.parse_args(command[3:])  # exits with status 2 and one line on a bad flag
+    return None
 
 
 def cmd_heading(args: argparse.Namespace) -> int:

@@ -21,6 +21,8 @@ import math
 import sys
 from typing import TYPE_CHECKING
 
+from bridge import cli_checks as checks
+
 if TYPE_CHECKING:
     from bridge.settings import PipelineSettings
 
@@ -54,14 +56,21 @@ def add_offline_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]
         epilog=ESTIMATE_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    est.add_argument("file", metavar="FILE", help="a BROAD trial (.npz) or a sensor CSV (.csv)")
+    est.add_argument(
+        "file",
+        type=checks.recorded_data_file,
+        metavar="FILE",
+        help="a BROAD trial (.npz) or a sensor CSV (.csv)",
+    )
     est.add_argument(
         "--estimator",
         default=DEFAULT_ESTIMATOR,
         choices=estimator_names(),
         help=f"fusion algorithm ({DEFAULT_ESTIMATOR})",
     )
-    est.add_argument("--csv", metavar="OUT", help="write the estimates to OUT (CSV)")
+    est.add_argument(
+        "--csv", type=checks.output_file, metavar="OUT", help="write the estimates to OUT (CSV)"
+    )
     est.add_argument(
         "--truth",
         action="store_true",
@@ -69,12 +78,17 @@ def add_offline_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]
     )
     est.add_argument(
         "--declination",
-        type=float,
+        type=checks.float_in(-180.0, 180.0, "deg"),
         default=0.0,
         metavar="DEG",
         help="magnetic declination in degrees, east positive (default 0: magnetic north)",
     )
-    est.add_argument("--calibration", metavar="FILE", help="calibration file to apply first")
+    est.add_argument(
+        "--calibration",
+        type=checks.existing_file,
+        metavar="FILE",
+        help="calibration file to apply first",
+    )
 
 
 def add_capture_arguments(cal: argparse.ArgumentParser) -> None:
@@ -82,18 +96,20 @@ def add_capture_arguments(cal: argparse.ArgumentParser) -> None:
     group = cal.add_argument_group("offline, from a recording")
     group.add_argument(
         "--capture",
+        type=checks.existing_file,
         metavar="FILE",
         help="calibrate from a capture (imu-bridge run --record) instead of a running bridge: "
         "the same session, steps confirmed once the device rests in a new orientation",
     )
     group.add_argument(
         "--save",
+        type=checks.output_file,
         metavar="CALIBRATION.toml",
         help="with --capture: put the result in force in this calibration file (a new version)",
     )
     group.add_argument(
         "--start",
-        type=float,
+        type=checks.non_negative_seconds,
         default=0.0,
         metavar="S",
         help="with --capture: start the calibration S seconds into the recording (0)",

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bridge import cli_checks as checks
+
 EXIT_FAILURE = 1
 DEFAULT_CONNECT = "udpin:127.0.0.1:14550"
 
@@ -37,7 +39,10 @@ rests in a new orientation):
 
 
 def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from bridge.calibration.session_base import DEFAULT_SESSION_SETTINGS
     from bridge.mavlink.ground_calibration import KINDS
+
+    max_turns = DEFAULT_SESSION_SETTINGS.max_turns
 
     cal = sub.add_parser(
         "calibrate",
@@ -49,20 +54,34 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     cal.add_argument("kind", choices=(*KINDS, "rollback"), help="which calibration")
-    cal.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL", help="the bridge")
-    cal.add_argument("--turns", type=int, default=1, help="gyro-scale: full turns per axis (1)")
+    cal.add_argument(
+        "--connect",
+        type=checks.connection_string,
+        default=DEFAULT_CONNECT,
+        metavar="URL",
+        help="the bridge",
+    )
+    cal.add_argument(
+        "--turns",
+        type=checks.int_in(1, max_turns),
+        default=1,
+        help=f"gyro-scale: full turns per axis (1; 1..{max_turns})",
+    )
     cal.add_argument(
         "--no-autosave", action="store_true", help="compass: ask before applying the result"
     )
     cal.add_argument(
         "--hold",
-        type=float,
+        type=checks.non_negative_seconds,
         default=None,
         metavar="S",
         help="confirm each step after S seconds instead of waiting for Enter",
     )
     cal.add_argument(
-        "--timeout", type=float, default=600.0, help="give up after S seconds without progress"
+        "--timeout",
+        type=checks.positive_seconds,
+        default=600.0,
+        help="give up after S seconds without progress",
     )
     from bridge.cli_offline import add_capture_arguments
 
@@ -77,10 +96,18 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     par.add_argument("action", choices=("list", "get", "set"))
-    par.add_argument("name", nargs="?", help="parameter name (get, set)")
-    par.add_argument("value", nargs="?", type=float, help="new value (set)")
-    par.add_argument("--connect", default=DEFAULT_CONNECT, metavar="URL", help="the bridge")
-    par.add_argument("--timeout", type=float, default=10.0, help="seconds to wait (10)")
+    par.add_argument("name", nargs="?", type=checks.param_name, help="parameter name (get, set)")
+    par.add_argument("value", nargs="?", type=checks.finite_number, help="new value (set)")
+    par.add_argument(
+        "--connect",
+        type=checks.connection_string,
+        default=DEFAULT_CONNECT,
+        metavar="URL",
+        help="the bridge",
+    )
+    par.add_argument(
+        "--timeout", type=checks.positive_seconds, default=10.0, help="seconds to wait (10)"
+    )
 
 
 def cmd_remote(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+from bridge import cli_checks as checks
 from bridge.cli_run import EXIT_FAILURE, EXIT_USAGE, _settings, _setup_logging
 from bridge.estimate_plot import INSTALL_HINT
 
@@ -51,27 +52,41 @@ def add_replay_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     replay.set_defaults(sim=None)  # what the run command's settings helper asks
     replay.add_argument(
-        "capture", metavar="CAPTURE", nargs="?", help="capture file to replay (not with --compare)"
+        "capture",
+        type=checks.existing_file,
+        metavar="CAPTURE",
+        nargs="?",
+        help="capture file to replay (not with --compare)",
     )
     cmp = replay.add_argument_group("comparing two replays")
     cmp.add_argument(
         "--compare",
         nargs=2,
+        type=checks.existing_file,
         metavar=("A.csv", "B.csv"),
         help="print how the estimates of B.csv differ from A.csv's (both written by --csv) "
         "instead of replaying a capture",
     )
     cmp.add_argument(
         "--plot",
+        type=checks.output_file,
         metavar="FILE.png",
         help=f"with --compare, also draw both estimates and their difference ({INSTALL_HINT})",
     )
     out = replay.add_argument_group("outputs")
-    out.add_argument("--csv", metavar="FILE", help="write the estimates to FILE (CSV)")
-    out.add_argument("--tlog", metavar="FILE", help="write the MAVLink sent and received to FILE")
+    out.add_argument(
+        "--csv", type=checks.output_file, metavar="FILE", help="write the estimates to FILE (CSV)"
+    )
+    out.add_argument(
+        "--tlog",
+        type=checks.output_file,
+        metavar="FILE",
+        help="write the MAVLink sent and received to FILE",
+    )
     out.add_argument(
         "--out",
         action="append",
+        type=checks.connection_string,
         metavar="URL",
         help="also send MAVLink to this pymavlink connection string, repeatable (default: none)",
     )
@@ -96,6 +111,7 @@ def add_replay_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     est.add_argument(
         "--board-orientation",
+        type=checks.board_orientation,
         default=None,
         metavar="ROTATION",
         help="ArduPilot rotation from IMU axes to vehicle axes, a name or AHRS_ORIENTATION "
@@ -103,18 +119,29 @@ def add_replay_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     est.add_argument(
         "--declination",
-        type=float,
+        type=checks.float_in(-180.0, 180.0, "deg"),
         default=None,
         metavar="DEG",
         help="magnetic declination in degrees, east positive (default: the config's)",
     )
-    est.add_argument("--system-id", type=int, default=None, help="MAVLink system id (1)")
-    est.add_argument("--component-id", type=int, default=None, help="MAVLink component id (1)")
     est.add_argument(
-        "--config", metavar="FILE", help="config file (default: the user config folder's)"
+        "--system-id", type=checks.int_in(1, 255), default=None, help="MAVLink system id (1)"
+    )
+    est.add_argument(
+        "--component-id",
+        type=checks.int_in(1, 255),
+        default=None,
+        help="MAVLink component id (1)",
+    )
+    est.add_argument(
+        "--config",
+        type=checks.existing_file,
+        metavar="FILE",
+        help="config file (default: the user config folder's)",
     )
     est.add_argument(
         "--calibration",
+        type=checks.existing_file,
         metavar="FILE",
         help="calibration file to apply (default: the config's, else the user config "
         "folder's); only read",

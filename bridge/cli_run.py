@@ -24,6 +24,8 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
+from bridge import cli_checks as checks
+
 if TYPE_CHECKING:
     from bridge.pipeline import Pipeline
     from bridge.recording import RunRecording
@@ -64,6 +66,7 @@ MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1=1 resets the estimator (position a
 def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from bridge.fusion.interface import estimator_names
     from bridge.recording import DEFAULT_MAX_FILE_BYTES
+    from bridge.sim.device import MAX_SET_RATE_HZ, MIN_SET_RATE_HZ
     from bridge.sim.scenarios import SCENARIOS
 
     run = sub.add_parser(
@@ -78,7 +81,10 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     src = run.add_argument_group("source (exactly one)")
     which = src.add_mutually_exclusive_group(required=True)
     which.add_argument(
-        "--port", metavar="DEV", help="serial device of the Arduino, e.g. /dev/ttyUSB0"
+        "--port",
+        type=checks.serial_device,
+        metavar="DEV",
+        help="serial device of the Arduino, e.g. /dev/ttyUSB0",
     )
     which.add_argument(
         "--sim",
@@ -91,10 +97,17 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "`imu-bridge firmware build`)",
     )
     which.add_argument(
-        "--capture", metavar="FILE", help="replay a .capture file made with --record, at real time"
+        "--capture",
+        type=checks.existing_file,
+        metavar="FILE",
+        help="replay a .capture file made with --record, at real time",
     )
     src.add_argument(
-        "--baud", type=int, default=None, help="serial baud rate (default 500000; 115200 for text)"
+        "--baud",
+        type=checks.baud_rate,
+        default=None,
+        help="serial baud rate (default 500000; 115200 for text; "
+        f"{checks.STANDARD_BAUDS[0]}..{checks.STANDARD_BAUDS[-1]})",
     )
     src.add_argument(
         "--format",
@@ -106,6 +119,7 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     rec = run.add_argument_group("recording")
     rec.add_argument(
         "--record",
+        type=checks.record_folder,
         metavar="DIR",
         help="record the run in the folder DIR (created if missing): the raw device bytes "
         "(imu-bridge-YYYYmmdd-HHMMSS.capture, replayed with --capture FILE) and every MAVLink "
@@ -114,7 +128,7 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     )
     rec.add_argument(
         "--record-max-mb",
-        type=non_negative_float,
+        type=checks.record_megabytes,
         default=DEFAULT_MAX_FILE_BYTES / 1e6,
         metavar="MB",
         help="continue each recorded file in a numbered one (NAME-1.tlog, ...) past MB "
@@ -128,12 +142,27 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         help=f"motion to simulate (default {DEFAULT_SCENARIO}): "
         + "; ".join(f"{k}: {v}" for k, v in sorted(SCENARIOS.items())),
     )
-    sim.add_argument("--sim-truth", metavar="FILE", help="write the ground truth to FILE.csv")
+    sim.add_argument(
+        "--sim-truth",
+        type=checks.output_file,
+        metavar="FILE",
+        help="write the ground truth to FILE.csv",
+    )
     sim.add_argument(
         "--sim-format", choices=("binary", "text"), default="binary", help="simulated wire format"
     )
-    sim.add_argument("--sim-rate", type=float, default=200.0, help="sample rate in Hz (200)")
-    sim.add_argument("--sim-seed", type=int, default=0, help="random seed of the simulated device")
+    sim.add_argument(
+        "--sim-rate",
+        type=checks.float_in(MIN_SET_RATE_HZ, MAX_SET_RATE_HZ, "Hz"),
+        default=200.0,
+        help=f"sample rate in Hz (200; {MIN_SET_RATE_HZ}..{MAX_SET_RATE_HZ}, as the firmware)",
+    )
+    sim.add_argument(
+        "--sim-seed",
+        type=checks.seed,
+        default=0,
+        help=f"random seed of the simulated device (0; 0..{checks.SEED_MAX})",
+    )
     sim.add_argument(
         "--sim-confirm",
         choices=("qgc", "mavproxy", "missionplanner"),
@@ -156,14 +185,17 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     out.add_argument(
         "--out",
         action="append",
+        type=checks.connection_string,
         metavar="URL",
         help="pymavlink connection string, repeatable (default udpout:127.0.0.1:14550); "
         "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial device",
     )
-    out.add_argument("--system-id", type=int, default=None, help="MAVLink system id (1)")
+    out.add_argument(
+        "--system-id", type=checks.int_in(1, 255), default=None, help="MAVLink system id (1)"
+    )
     out.add_argument(
         "--component-id",
-        type=int,
+        type=checks.int_in(1, 255),
         default=None,
         help="MAVLink component id (1; QGroundControl only shows component 1 as a vehicle; "
         "use 200, MAV_COMP_ID_IMU, beside an autopilot)",
@@ -174,6 +206,7 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     )
     est.add_argument(
         "--board-orientation",
+        type=checks.board_orientation,
         default=None,
         metavar="ROTATION",
         help="ArduPilot rotation from IMU axes to vehicle axes, a name or AHRS_ORIENTATION "
@@ -181,46 +214,30 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     )
     est.add_argument(
         "--declination",
-        type=float,
+        type=checks.float_in(-180.0, 180.0, "deg"),
         default=None,
         metavar="DEG",
         help="magnetic declination in degrees, east positive, so yaw is from true north "
         "(default: the config's, else 0; under --sim the simulated field's 4)",
     )
     est.add_argument(
-        "--config", metavar="FILE", help="config file (default: the user config folder's)"
+        "--config",
+        type=checks.existing_file,
+        metavar="FILE",
+        help="config file (default: the user config folder's)",
     )
     est.add_argument(
         "--calibration",
+        type=checks.output_file,
         metavar="FILE",
         help="calibration file, read at start and written by calibrations (default: the "
         "config's, else the user config folder's; a simulated device has its own)",
     )
     run.add_argument(
-        "--duration", type=positive_float, metavar="S", help="stop cleanly after S seconds"
+        "--duration", type=checks.positive_seconds, metavar="S", help="stop cleanly after S seconds"
     )
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     run.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
-
-
-def non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 class TruthWriter:
@@ -299,17 +316,12 @@ def _settings(
     args: argparse.Namespace, store: SettingsStore, outputs: tuple[str, ...]
 ) -> PipelineSettings:
     from bridge.config import apply_overrides
-    from bridge.rotations import ROTATION_NAMES, rotation_matrix
     from bridge.sim.earth import DEFAULT_FIELD
 
     declination = args.declination
     if declination is None and args.sim and store.file_settings.ekf.declination_rad == 0.0:
         declination = DEFAULT_FIELD.declination_deg  # the simulated Earth's own field
-    orientation = args.board_orientation
-    if orientation is not None:
-        if orientation.isdigit() and int(orientation) in ROTATION_NAMES:
-            orientation = ROTATION_NAMES[int(orientation)]
-        rotation_matrix(orientation)  # ValueError naming the known rotations
+    orientation = args.board_orientation  # a rotation name (checked while parsing)
     radians = None if declination is None else math.radians(declination)
     return apply_overrides(
         store.settings(),

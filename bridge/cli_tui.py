@@ -14,6 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from bridge import cli_checks as checks
+
 EXIT_FAILURE = 1
 DEFAULT_TUI_URL = "udpin:127.0.0.1:14550"
 BRIDGE_STOP_TIMEOUT_S = 10.0
@@ -32,6 +34,7 @@ def add_tui_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], epi
     )
     tui.add_argument(
         "--connect",
+        type=checks.connection_string,
         default=DEFAULT_TUI_URL,
         metavar="URL",
         help=f"where to reach the bridge (default {DEFAULT_TUI_URL}: listen where a bridge "

@@ -56,7 +56,9 @@ def test_port_that_is_not_a_serial_device(tmp_path, capsys):
 
 
 def test_bad_connection_string(capsys):
-    assert main(["run", "--sim", "--out", "carrier-pigeon:14550", "--duration", "1"]) == 1
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--sim", "--out", "carrier-pigeon:14550", "--duration", "1"])
+    assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert "carrier-pigeon:14550" in err and "udpout:" in err
 
@@ -76,7 +78,9 @@ def test_truth_needs_the_simulator(capsys):
 
 
 def test_bad_board_orientation(capsys):
-    assert main(["run", "--sim", "--board-orientation", "SIDEWAYS", "--duration", "1"]) == 2
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--sim", "--board-orientation", "SIDEWAYS", "--duration", "1"])
+    assert exit_.value.code == 2
     assert "unknown board orientation" in capsys.readouterr().err
 
 
@@ -88,9 +92,10 @@ def test_bad_calibration_file(tmp_path, capsys):
 
 
 def test_duration_must_be_positive(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exit_:
         main(["run", "--sim", "--duration", "-3"])
-    assert "positive" in capsys.readouterr().err
+    assert exit_.value.code == 2
+    assert "--duration must be a number of seconds > 0, got -3" in capsys.readouterr().err
 
 
 def test_runs_for_duration_and_stops_cleanly(tmp_path, capsys):

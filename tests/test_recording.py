@@ -60,7 +60,8 @@ def test_record_names_a_folder_not_a_file(tmp_path: Path, capsys) -> None:
     with pytest.raises(RecordingError, match="takes a folder"):
         RunRecording(RecordingSettings(existing))
     out = ["--out", f"udpout:127.0.0.1:{free_udp_port()}", "--duration", "1"]
-    assert main(["run", "--sim", "--record", str(existing), *out]) == 1
+    with pytest.raises(SystemExit, match="2"):
+        main(["run", "--sim", "--record", str(existing), *out])
     assert "--record takes a folder" in capsys.readouterr().err
     assert existing.read_bytes() == MAGIC  # untouched
 

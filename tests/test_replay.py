@@ -211,7 +211,8 @@ def test_replay_errors_are_clear(
     capture: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = str(tmp_path / "x.csv")
-    assert replay_cli(str(tmp_path / "missing.cap"), "--csv", out) == 1
+    with pytest.raises(SystemExit, match="2"):
+        replay_cli(str(tmp_path / "missing.cap"), "--csv", out)
     assert "not found" in capsys.readouterr().err
     junk = tmp_path / "junk.cap"
     junk.write_bytes(b"hello world, not a capture")
@@ -220,10 +221,12 @@ def test_replay_errors_are_clear(
     assert replay_cli(str(capture)) == 2
     assert "writes nothing" in capsys.readouterr().err
     missing = str(tmp_path / "none.toml")
-    assert replay_cli(str(capture), "--csv", out, "--calibration", missing) == 1
-    assert "calibration file" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="2"):
+        replay_cli(str(capture), "--csv", out, "--calibration", missing)
+    assert "--calibration" in capsys.readouterr().err
     port = free_udp_port()
-    assert replay_cli(str(capture), "--out", f"udpout:127.0.0.1:{port}", "--out", "bad:x") == 1
+    with pytest.raises(SystemExit, match="2"):
+        replay_cli(str(capture), "--out", f"udpout:127.0.0.1:{port}", "--out", "bad:x")
 
 
 def test_replay_speed_bench_prints_its_table(capsys: pytest.CaptureFixture[str]) -> None:
