@@ -378,6 +378,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bridge.recording import RecordingError
     from bridge.source_factory import open_source
     from bridge.sources.base import SourceError
+    from bridge.status_line import StatusReporter
 
     _setup_logging(args.verbose, args.quiet)
     if args.sim_truth and not args.sim:
@@ -435,7 +436,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                 pipeline.endpoint.attach_tlog(tlog)
                 log.info("%s", recording.describe())
             log.info("MAVLink out: %s", ", ".join(settings.endpoint.outputs))
-            _run_until_stopped(pipeline, args.duration)
+            with StatusReporter(pipeline, sys.stdout, enabled=not args.quiet):
+                _run_until_stopped(pipeline, args.duration)
         except (SourceError, EndpointError, OSError) as exc:
             print(f"imu-bridge: {exc}", file=sys.stderr)
             return EXIT_FAILURE
