@@ -10,6 +10,13 @@ Every recorded run keeps two files in the folder, named for the time it started:
 Both continue in numbered files (``...-1.capture``, ``...-1.tlog``) past ``max_file_bytes`` and
 are flushed at least every ``flush_interval_s``. Two runs started in the same second get
 ``-b``, ``-c``, ... after the time, so no run overwrites another.
+
+A recording never stops the bridge. Once its files are open, a write that fails (a full disk,
+a file-size limit, a removed drive) stops the whole recording, both files, and the bridge runs
+on: ``RunRecording.failed`` keeps the one-line reason and the handler given to
+``set_failure_handler`` is called once with it, so the person running the bridge is told (the
+files up to the failure stay readable). Only regular files are recorded to: a FIFO or device
+of a run's name is refused when the file is opened, never waited on.
 """
 
 from __future__ import annotations
@@ -22,10 +29,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from bridge.rotating_file import FailureHandler
 from bridge.tlog import TlogWriter
 
 if TYPE_CHECKING:
     from bridge.source_factory import SourceSettings
+    from bridge.sources.capture import CaptureWriter
 
 CAPTURE_SUFFIX = ".capture"
 TLOG_SUFFIX = ".tlog"
@@ -72,8 +81,10 @@ class RunRecording:
     """The files of one recorded run, named when it is made (the folder is created then).
 
     ``source_settings(settings)`` records a source's bytes in the capture; ``open_tlog()``
-    creates the tlog writer (give it to ``MavlinkEndpoint.attach_tlog``). Raises
-    ``RecordingError`` when the folder cannot be created or is a file.
+    creates the tlog writer (give it to ``MavlinkEndpoint.attach_tlog``); ``attach_capture``
+    takes the capture writer the source factory made, so that a failure of either stops both
+    and is reported once (``set_failure_handler``, ``failed``). Raises ``RecordingError`` when
+    the folder cannot be created or is a file.
     """
 
     def __init__(
@@ -108,6 +119,34 @@ class RunRecording:
         self.name = name
         self.capture_path = folder / f"{name}{CAPTURE_SUFFIX}"
         self.tlog_path = folder / f"{name}{TLOG_SUFFIX}"
+        self.failed: str | None = None
+        """Why the recording stopped on an error (None: it has not)."""
+        self._on_failure: FailureHandler | None = None
+        self._tlog: TlogWriter | None = None
+        self._capture: CaptureWriter | None = None
+
+    def set_failure_handler(self, handler: FailureHandler | None) -> None:
+        """Call ``handler(reason)`` once, with a one-line reason, when the recording stops on
+        an error (at once when it already has). The handler runs on the thread that wrote."""
+        self._on_failure = handler
+        if handler is not None and self.failed is not None:
+            handler(self.failed)
+
+    def attach_capture(self, writer: CaptureWriter) -> None:
+        """Watch the capture writer of this run (``OpenedSource.source`` when recording)."""
+        self._capture = writer
+        writer.set_failure_handler(self._stopped)
+
+    def _stopped(self, reason: str) -> None:
+        if self.failed is not None:
+            return
+        self.failed = reason
+        if self._tlog is not None:
+            self._tlog.close()
+        if self._capture is not None:
+            self._capture.stop_recording()
+        if self._on_failure is not None:
+            self._on_failure(reason)
 
     def source_settings(self, settings: SourceSettings) -> SourceSettings:
         """``settings`` with the source's bytes recorded in this run's capture (the source
@@ -119,13 +158,19 @@ class RunRecording:
         )
 
     def open_tlog(self) -> TlogWriter:
-        """This run's tlog, created now; raises ``OSError`` naming it when it cannot be."""
-        return TlogWriter(
+        """This run's tlog, created now; raises ``OSError`` naming it when it cannot be. A
+        write error later stops the recording (``failed``) instead of raising."""
+        tlog = TlogWriter(
             self.tlog_path,
             self.settings.max_file_bytes,
             flush_interval_s=self.settings.flush_interval_s,
             clock=self._tlog_clock,
         )
+        self._tlog = tlog
+        tlog.set_failure_handler(self._stopped)
+        if self.failed is not None:
+            tlog.close()
+        return tlog
 
     def describe(self) -> str:
         """The log line that says where this run is recorded."""

@@ -10,14 +10,28 @@ starts with the format's header, so each one reads on its own.
 
 Flushing is to the OS (``file.flush()``), not to the disk (no fsync): it survives the bridge
 process dying, which is what the interval bounds; a power cut may lose what the OS still held.
+
+Recording never stops the bridge: once the first file is open, a failed write, flush, rotation
+or close (a full disk, ENOSPC; a file-size limit, EFBIG; a vanished USB stick, EIO) stops the
+recording instead of raising. The file is closed, ``failed`` keeps a one-line reason, and the
+failure handler (``set_failure_handler``) is called once with it; later writes do nothing.
+Files are only ever regular files (``bridge.regular_files``): a FIFO or a device where a file
+should go is refused at ``open``, never waited on.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
+
+from bridge.regular_files import NotARegularFile, open_for_writing
+
+FailureHandler = Callable[[str], None]
+"""Called once with a one-line reason when a recording stops on an error."""
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +80,16 @@ class RotatingFile:
         """Every file written so far, in order; the last one is being written."""
         self.bytes_written = 0
         """Record bytes written over all files (headers not counted)."""
+        self.failed: str | None = None
+        """Why the recording stopped on an error (None: it has not)."""
+        self._on_failure: FailureHandler | None = None
+
+    def set_failure_handler(self, handler: FailureHandler | None) -> None:
+        """Call ``handler(reason)`` once when the recording stops on an error (at once when it
+        already has)."""
+        self._on_failure = handler
+        if handler is not None and self.failed is not None:
+            handler(self.failed)
 
     @property
     def path(self) -> Path:
@@ -87,31 +111,48 @@ class RotatingFile:
             return True
         return self._size + size <= self._max_bytes
 
-    def rotate(self) -> Path:
-        """Close the current file and continue in the next numbered one; returns its path."""
+    def rotate(self) -> bool:
+        """Close the current file and continue in the next numbered one; False when that
+        failed (the recording has then stopped, ``failed`` says why)."""
+        if self._file is None:
+            return False
         old = self.path
-        self._close_file()
+        try:
+            self._close_file()
+        except OSError as exc:
+            self._fail(exc)
+            return False
         self._index += 1
-        self._open(numbered_path(self._first, self._index))
+        try:
+            self._open(numbered_path(self._first, self._index))
+        except OSError as exc:
+            self._fail(exc, numbered_path(self._first, self._index))
+            return False
         log.info(
             "%s %s reached its size limit; recording continues in %s", self._what, old, self.path
         )
-        return self.path
+        return True
 
-    def write(self, record: bytes) -> None:
-        """Append one record (rotating first if it does not fit); flushes when one is due."""
+    def write(self, record: bytes) -> bool:
+        """Append one record (rotating first if it does not fit); flushes when one is due.
+        False when nothing was written: not open, or the recording stopped on an error."""
         if self._file is None:
-            return
-        if not self.room_for(len(record)):
-            self.rotate()
-            assert self._file is not None
-        self._file.write(record)
+            return False
+        if not self.room_for(len(record)) and not self.rotate():
+            return False
+        assert self._file is not None
+        try:
+            self._file.write(record)
+        except OSError as exc:
+            self._fail(exc)
+            return False
         self._size += len(record)
         self.bytes_written += len(record)
         now = self._clock()
         if self._dirty_since is None:
             self._dirty_since = now
         self.flush_if_due(now)
+        return self._file is not None
 
     def flush_if_due(self, now: float | None = None) -> None:
         """Flush if data has waited ``flush_interval_s`` (or the clock stepped back)."""
@@ -123,23 +164,35 @@ class RotatingFile:
             self.flush()
 
     def flush(self) -> None:
+        """Push what is buffered to the OS (an error stops the recording, never raises)."""
         if self._file is not None:
-            self._file.flush()
+            try:
+                self._file.flush()
+            except OSError as exc:
+                self._fail(exc)
         self._dirty_since = None
 
     def close(self) -> None:
-        """Flush and close; safe to call twice."""
-        self._close_file()
+        """Flush and close; safe to call twice; an error stops the recording, never raises."""
+        try:
+            self._close_file()
+        except OSError as exc:
+            self._fail(exc)
 
     def _open(self, path: Path) -> None:
+        file: BinaryIO | None = None
         try:
-            file = open(path, "wb")  # noqa: SIM115 - held until close()
+            file = open_for_writing(path, f"{self._what} file")
+            file.write(self._header)
+            file.flush()  # a file on disk is always a valid (empty) one of its format
         except OSError as exc:
+            if file is not None:
+                _close_quietly(file)
+            if isinstance(exc, NotARegularFile):
+                raise  # its message names the path and what it is
             raise OSError(
                 exc.errno, f"cannot write {self._what} file {path}: {exc.strerror or exc}"
             ) from exc
-        file.write(self._header)
-        file.flush()  # a file on disk is always a valid (empty) one of its format
         self._file = file
         self._size = len(self._header)
         self._dirty_since = None
@@ -149,4 +202,36 @@ class RotatingFile:
         file, self._file = self._file, None
         self._dirty_since = None
         if file is not None:
-            file.close()
+            try:
+                file.close()
+            except OSError:
+                _close_quietly(file)
+                raise
+
+    def _fail(self, exc: OSError, path: Path | None = None) -> None:
+        """Stop recording on ``exc`` writing ``path`` (None: the current file): close quietly,
+        keep the reason, tell the handler once."""
+        path = self.path if path is None else path
+        file, self._file = self._file, None
+        self._dirty_since = None
+        if file is not None:
+            _close_quietly(file)
+        if self.failed is not None:
+            return
+        why = str(exc.strerror or exc)
+        if str(path) not in why:
+            why = f"cannot write {path}: {why}"
+        self.failed = f"{self._what} recording stopped: {why}"
+        log.error("%s", self.failed)
+        if self._on_failure is not None:
+            self._on_failure(self.failed)
+
+
+def _close_quietly(file: BinaryIO) -> None:
+    """Close ``file`` even when its buffer cannot be flushed (the data is lost either way)."""
+    try:
+        file.close()
+    except OSError:
+        # A buffered file whose flush failed keeps its buffer and stays open; drop both.
+        with contextlib.suppress(OSError, ValueError):
+            os.close(file.fileno())

@@ -20,7 +20,8 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from bridge.rotating_file import RotatingFile
+from bridge.regular_files import open_for_reading
+from bridge.rotating_file import FailureHandler, RotatingFile
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +46,10 @@ class TlogWriter:
     the log continues in ``NAME-1.tlog``, ``NAME-2.tlog``, ... (``paths``). Data is flushed to
     the OS once it has waited ``flush_interval_s`` on ``clock`` (at the next ``write`` or
     ``flush_if_due``), so a kill of the bridge loses at most about that much.
+
+    Writing never raises once the log is open: a full disk or another write error stops the
+    log (``failed``, the failure handler) and later packets are ignored, so the endpoint that
+    logs through it carries on. Only a regular file is written (a FIFO is refused at once).
     """
 
     def __init__(
@@ -76,6 +81,16 @@ class TlogWriter:
     def closed(self) -> bool:
         return not self._file.is_open
 
+    @property
+    def failed(self) -> str | None:
+        """Why the log stopped on an error (a full disk...), None while it has not."""
+        return self._file.failed
+
+    def set_failure_handler(self, handler: FailureHandler | None) -> None:
+        """Call ``handler(reason)`` once, with a one-line reason, when the log stops on an
+        error (at once when it already has)."""
+        self._file.set_failure_handler(handler)
+
     def write(self, packet: bytes, time_s: float | None = None) -> None:
         """Log one packet (its wire bytes) at ``time_s`` UNIX seconds, or now by ``clock``.
         Does nothing once closed."""
@@ -84,8 +99,8 @@ class TlogWriter:
         stamp_s = self._clock() if time_s is None else time_s
         time_us = max(self._last_us, round(stamp_s * 1e6), 0)
         self._last_us = time_us
-        self._file.write(_STAMP.pack(time_us) + bytes(packet))
-        self.packets_written += 1
+        if self._file.write(_STAMP.pack(time_us) + bytes(packet)):
+            self.packets_written += 1
 
     def flush_if_due(self) -> None:
         """Flush if data has waited the flush interval; call it when idle (the endpoint's tick)."""
@@ -140,7 +155,9 @@ def iter_tlog(path: Path, stats: TlogReadStats | None = None) -> Iterator[TlogRe
     checked: that is pymavlink's job). Stops at the first incomplete or unframed record, counting
     its bytes in ``stats.truncated_bytes`` and logging a warning."""
     stats = stats if stats is not None else TlogReadStats()
-    data = Path(path).read_bytes()
+    file, _ = open_for_reading(path, "tlog")
+    with file:
+        data = file.read()
     offset = 0
     while offset < len(data):
         start = offset + _STAMP.size

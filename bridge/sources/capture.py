@@ -31,7 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from bridge.rotating_file import RotatingFile
+from bridge.regular_files import NotARegularFile, open_for_reading
+from bridge.rotating_file import FailureHandler, RotatingFile
 from bridge.sources.base import ByteSource, SourceError, SourceEvent
 
 log = logging.getLogger(__name__)
@@ -97,11 +98,11 @@ class _RecordReader:
 def _open_capture(path: str) -> BinaryIO:
     """Open a capture for reading and check its magic line, or raise ``SourceError``."""
     try:
-        file = open(path, "rb")  # noqa: SIM115 - the caller owns and closes it
+        file, _ = open_for_reading(path, "capture file")
     except FileNotFoundError:
         raise SourceError(f"capture file {path} not found") from None
-    except IsADirectoryError:
-        raise SourceError(f"capture file {path} is a directory, not a capture file") from None
+    except NotARegularFile as exc:
+        raise SourceError(str(exc)) from None
     except OSError as exc:
         raise SourceError(f"cannot read capture file {path}: {exc.strerror or exc}") from exc
     head = file.read(len(MAGIC))
@@ -137,6 +138,10 @@ class CaptureWriter:
     (``paths``); each file is a capture of its own, its times counted from its own start, so it
     replays on its own (a frame cut by the change of file is counted by the decoder as skipped
     bytes). Records are flushed to the OS once they have waited ``flush_interval_s``.
+
+    A failed write after ``open`` (a full disk) never reaches the reader: recording stops,
+    ``failed`` says why, the failure handler is told once, and ``read`` goes on passing the
+    source's bytes through. Only a regular file is recorded to (a FIFO is refused at ``open``).
     """
 
     def __init__(
@@ -177,6 +182,17 @@ class CaptureWriter:
         return self._source
 
     @property
+    def failed(self) -> str | None:
+        """Why recording stopped on an error (a full disk...), None while it has not; the
+        source is read and passed on all the same."""
+        return self._file.failed
+
+    def set_failure_handler(self, handler: FailureHandler | None) -> None:
+        """Call ``handler(reason)`` once, with a one-line reason, when recording stops on an
+        error (at once when it already has)."""
+        self._file.set_failure_handler(handler)
+
+    @property
     def description(self) -> str:
         return f"{self._source.description}, recording to {self._path}"
 
@@ -206,15 +222,13 @@ class CaptureWriter:
             now = self._clock()
             size = _RECORD_HEADER.size + len(data)
             if not file.room_for(size):
-                try:
-                    file.rotate()
-                except OSError as exc:
-                    raise SourceError(exc.strerror or str(exc)) from exc
+                if not file.rotate():
+                    return data  # recording stopped (``failed``); the bytes still go on
                 self._start_s = now
             time_us = max(0, round((now - self._start_s) * 1e6))
-            file.write(_RECORD_HEADER.pack(time_us, len(data)) + data)
-            self.records_written += 1
-            self.bytes_recorded += len(data)
+            if file.write(_RECORD_HEADER.pack(time_us, len(data)) + data):
+                self.records_written += 1
+                self.bytes_recorded += len(data)
         else:
             file.flush_if_due()
         return data
@@ -227,6 +241,10 @@ class CaptureWriter:
 
     def flush(self) -> None:
         self._file.flush()
+
+    def stop_recording(self) -> None:
+        """Close the capture file and record no more; the source stays open and is passed on."""
+        self._file.close()
 
     def close(self) -> None:
         try:
