@@ -23,7 +23,10 @@ Every value is checked against its field's type and its metadata (``bridge.setti
 an unknown table or key, a wrong type (a number for a boolean, a boolean for a number, 2.5
 for a whole number), a non-finite number or one outside the field's range is a ``ConfigError``
 that names the file, the table and the key, and says what was expected. The same checks apply
-to command-line overrides (``apply_overrides``).
+to command-line overrides (``apply_overrides``). Only a regular file of at most
+``bridge.regular_files.TEXT_FILE_MAX_BYTES`` (1 MB) is read (a FIFO is refused, not waited on),
+text that is not UTF-8 is refused with the byte offset, and an error quotes at most a short
+excerpt of a bad value.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from typing import Any
 
 import platformdirs
 
+from bridge.regular_files import FileTooLarge, NotARegularFile, NotUtf8, excerpt, read_text
 from bridge.settings import (
     DEFAULT_PIPELINE_SETTINGS,
     PipelineSettings,
@@ -150,27 +154,27 @@ def _convert(tp: Any, value: object, meta: SettingMeta) -> object:
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            raise _Invalid(f"must be a list, got {value!r}")
+            raise _Invalid(f"must be a list, got {excerpt(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(args[0], v, meta) for v in value)
         if len(value) != len(args):
-            raise _Invalid(f"must be a list of {len(args)} values, got {value!r}")
+            raise _Invalid(f"must be a list of {len(args)} values, got {excerpt(value)}")
         return tuple(_convert(a, v, meta) for a, v in zip(args, value, strict=True))
     if tp is bool:
         if not isinstance(value, bool):
-            raise _Invalid(f"must be true or false, got {value!r}")
+            raise _Invalid(f"must be true or false, got {excerpt(value)}")
         return value
     if tp is str or origin is typing.Literal:
         return _string(tp, value, meta)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise _Invalid(f"must be a whole number, got {value!r}")
+            raise _Invalid(f"must be a whole number, got {excerpt(value)}")
         return _in_range(value, meta)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _Invalid(f"must be a number, got {value!r}")
+            raise _Invalid(f"must be a number, got {excerpt(value)}")
         if not math.isfinite(value):
-            raise _Invalid(f"must be a finite number, got {value!r}")
+            raise _Invalid(f"must be a finite number, got {excerpt(value)}")
         return _in_range(float(value), meta)
     raise _Invalid(f"cannot be set here (type {tp!r})")
 
@@ -184,23 +188,23 @@ def _string(tp: Any, value: object, meta: SettingMeta) -> str:
         if number is None:
             names = list(meta.values.values())
             shown = ", ".join(names if len(names) <= 8 else [*names[:6], "..."])
-            raise _Invalid(f"must be one of {shown} (or its number), got {value!r}")
+            raise _Invalid(f"must be one of {shown} (or its number), got {excerpt(value)}")
         return meta.values[number]
     if not isinstance(value, str):
-        raise _Invalid(f"must be a string, got {value!r}")
+        raise _Invalid(f"must be a string, got {excerpt(value)}")
     choices = typing.get_args(tp) if typing.get_origin(tp) is typing.Literal else meta.allowed
     if choices and value not in choices:
-        raise _Invalid(f"must be one of {', '.join(map(str, choices))}, got {value!r}")
+        raise _Invalid(f"must be one of {', '.join(map(str, choices))}, got {excerpt(value)}")
     return value
 
 
 def _in_range(value: float, meta: SettingMeta) -> Any:
     if meta.allowed and value not in meta.allowed:
-        raise _Invalid(f"must be one of {', '.join(map(str, meta.allowed))}, got {value!r}")
+        raise _Invalid(f"must be one of {', '.join(map(str, meta.allowed))}, got {excerpt(value)}")
     lo, hi = meta.minimum, meta.maximum
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         unit = f" {meta.unit}" if meta.unit else ""
-        raise _Invalid(f"must be in {lo:g}..{hi:g}{unit}, got {value!r}")
+        raise _Invalid(f"must be in {lo:g}..{hi:g}{unit}, got {excerpt(value)}")
     return value
 
 
@@ -260,7 +264,7 @@ def loads_config(text: str, source: str = "<string>", path: Path | None = None) 
         if section not in sections():
             hint = " (calibration values live in the calibration file)" * (section == "calibration")
             raise ConfigError(
-                f"{source}: unknown table or key {section!r}{hint}; expected "
+                f"{source}: unknown table or key {excerpt(section)}{hint}; expected "
                 f"{CALIBRATION_FILE_KEY} and the tables {', '.join(sections())}"
             )
         if not isinstance(table, dict):
@@ -271,7 +275,7 @@ def loads_config(text: str, source: str = "<string>", path: Path | None = None) 
         for key, value in table.items():
             if key not in keys:
                 raise ConfigError(
-                    f"{source}: [{section}] unknown key {key!r}; {_expected(keys, key)}"
+                    f"{source}: [{section}] unknown key {excerpt(key)}; {_expected(keys, key)}"
                 )
             values[key] = convert(cls, key, value, f"{source}: [{section}] {key}")
         per_section[section] = values
@@ -284,7 +288,7 @@ def load_config(path: str | os.PathLike[str] | None = None, missing_ok: bool = F
     defaults). A missing file given by name is an error unless ``missing_ok``."""
     p = default_config_path() if path is None else Path(path).expanduser()
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, "config file")
     except FileNotFoundError:
         if path is None or missing_ok:
             return Config(path=p)
@@ -292,9 +296,12 @@ def load_config(path: str | os.PathLike[str] | None = None, missing_ok: bool = F
             f"config file {p} not found (an empty file starts from the defaults; without "
             "--config the user config folder's is used)"
         ) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        why = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
-        raise ConfigError(f"cannot read config file {p}: {why}") from None
+    except NotUtf8 as exc:
+        raise ConfigError(str(exc)) from None
+    except (NotARegularFile, FileTooLarge) as exc:
+        raise ConfigError(exc.strerror) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror or exc}") from None
     return loads_config(text, str(p), p)
 
 

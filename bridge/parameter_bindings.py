@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet
+from bridge.calibration.model import CALIBRATION_LIMITS, IDENTITY_CALIBRATION, CalibrationSet
 from bridge.fusion.ekf_settings import EkfSettings
 from bridge.fusion.report2015 import Report2015Settings
 from bridge.mavlink.endpoint import EndpointSettings
@@ -399,7 +399,12 @@ def _calibration_binding(term: _CalTerm, i: int) -> Binding:
         return term.to_param(get(settings.calibration))
 
     def write(settings: PipelineSettings, value: float) -> PipelineSettings:
+        if type(value) is bool or not isinstance(value, (int, float)) or math.isnan(value):
+            raise ValueError(f"{term.names[i]} takes a number, got {value!r}")
         new = term.from_param(float(value))
+        why = CALIBRATION_LIMITS[term.field].problem(new)
+        if why is not None:  # the spec's range is inside the term's: a last line of defence
+            raise ValueError(f"{term.names[i]} {why}")
         old = getattr(settings.calibration, term.field)
         if isinstance(old, tuple):
             new_value: Any = (*old[:i], new, *old[i + 1 :])

@@ -176,7 +176,11 @@ class ControlPlane:
             result = progress.result
             assert isinstance(result, CalibrationSet)
             saved = self._put_in_force(result, progress.kind.value, announce=False)
-            if not saved:
+            if saved is None:
+                progress = dataclasses.replace(
+                    progress, message=progress.message + " (refused: a value out of range)"
+                )
+            elif not saved:
                 progress = dataclasses.replace(
                     progress, message=progress.message + " (in force for this run only)"
                 )
@@ -191,13 +195,17 @@ class ControlPlane:
 
     def _put_in_force(
         self, calibration: CalibrationSet, kind: CalibrationKind | str, announce: bool = True
-    ) -> bool:
+    ) -> bool | None:
         """Apply ``calibration`` as a new version; False when it could not be saved (it is
-        then in force for this run only, and the person is told)."""
+        then in force for this run only, and the person is told); None when it was refused
+        (a term out of its range, NaN: nothing changed, and the person is told)."""
         p = self._pipeline
         saved = True
         try:
             calibration = self.store.apply_calibration(calibration, kind).calibration
+        except ValueError as exc:
+            p.warn(str(exc))
+            return None
         except SettingsWriteError as exc:
             saved = False
             p.warn(f"calibration not saved: {exc}")

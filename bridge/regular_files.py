@@ -65,18 +65,18 @@ def kind_of(mode: int) -> str:
     return "not a regular file"
 
 
-def _refuse(path: Path, what: str, mode: int) -> NotARegularFile:
+def _refuse(path: Path, what: str, verb: str, kind: str) -> NotARegularFile:
     return NotARegularFile(
-        errno.EINVAL, f"{what} {path} is {kind_of(mode)}; only a regular file can be used"
+        errno.EINVAL, f"cannot {verb} {what} {path}: it is {kind}, not a regular file"
     )
 
 
-def _checked(fd: int, path: Path, what: str) -> os.stat_result:
+def _checked(fd: int, path: Path, what: str, verb: str) -> os.stat_result:
     """``fstat`` of ``fd``; closes it and raises when it is not a regular file."""
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise _refuse(path, what, st.st_mode)
+            raise _refuse(path, what, verb, kind_of(st.st_mode))
         flags = fcntl.fcntl(fd, fcntl.F_GETFL)
         fcntl.fcntl(fd, fcntl.F_SETFL, flags & ~os.O_NONBLOCK)
     except BaseException:
@@ -85,20 +85,18 @@ def _checked(fd: int, path: Path, what: str) -> os.stat_result:
     return st
 
 
-def _open_fd(path: Path, flags: int, what: str) -> int:
+def _open_fd(path: Path, flags: int, what: str, verb: str) -> int:
     try:
         return os.open(path, flags | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0), 0o666)
     except IsADirectoryError:
-        raise NotARegularFile(
-            errno.EISDIR, f"{what} {path} is a directory; only a regular file can be used"
-        ) from None
+        raise _refuse(path, what, verb, "a directory") from None
     except OSError as exc:
         if exc.errno == errno.ENXIO:  # a FIFO opened for writing with no reader
             try:
                 mode = os.stat(path).st_mode
             except OSError:
                 raise exc from None
-            raise _refuse(path, what, mode) from None
+            raise _refuse(path, what, verb, kind_of(mode)) from None
         raise
 
 
@@ -106,8 +104,8 @@ def open_for_reading(path: str | os.PathLike[str], what: str) -> tuple[BinaryIO,
     """``path`` open for reading in binary, and its size in bytes; ``NotARegularFile`` for
     anything else, other ``OSError`` (``FileNotFoundError``...) as ``open`` raises them."""
     p = Path(path)
-    fd = _open_fd(p, os.O_RDONLY, what)
-    st = _checked(fd, p, what)
+    fd = _open_fd(p, os.O_RDONLY, what, "read")
+    st = _checked(fd, p, what, "read")
     return os.fdopen(fd, "rb"), st.st_size
 
 
@@ -115,8 +113,8 @@ def open_for_writing(path: str | os.PathLike[str], what: str) -> BinaryIO:
     """``path`` created or truncated for writing in binary; an existing FIFO, device or folder
     is refused (``NotARegularFile``) before anything is written or truncated."""
     p = Path(path)
-    fd = _open_fd(p, os.O_WRONLY | os.O_CREAT, what)
-    _checked(fd, p, what)
+    fd = _open_fd(p, os.O_WRONLY | os.O_CREAT, what, "write")
+    _checked(fd, p, what, "write")
     try:
         os.ftruncate(fd, 0)
     except BaseException:
@@ -141,13 +139,14 @@ def read_text(path: str | os.PathLike[str], what: str, max_bytes: int = TEXT_FIL
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise NotUtf8(
-            f"{what} {p} is not UTF-8 text: byte {data[exc.start]:#04x} at offset {exc.start}"
+            f"cannot read {what} {p}: not UTF-8 text (byte {data[exc.start]:#04x} at offset "
+            f"{exc.start})"
         ) from None
 
 
 def _too_large(path: Path, what: str, max_bytes: int, found: str) -> FileTooLarge:
     return FileTooLarge(
         errno.EFBIG,
-        f"{what} {path} is too large: {found}, at most {max_bytes} bytes are read "
-        "(a real one is a few kB)",
+        f"cannot read {what} {path}: too large ({found}; at most {max_bytes} bytes are read, "
+        "a real one is a few kB)",
     )

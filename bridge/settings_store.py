@@ -17,6 +17,11 @@ that has become unreadable or corrupt, a read-only file (no write permission bit
 failed write raise ``SettingsWriteError`` naming the file and the reason; the old file is left
 as it was and nothing changes, so the caller can refuse the change (PARAM_SET echoes the old
 value) or apply it for this run only and say it was not saved.
+
+A value that is wrong in itself is refused before any file is touched, with ``ValueError``:
+a parameter outside its range, NaN, infinite or a boolean (``bridge.parameters``), a
+calibration set with a term outside its sane range (``CalibrationSet.problems``). Such a set
+is never put in force, not even for this run.
 """
 
 from __future__ import annotations
@@ -138,6 +143,7 @@ class SettingsStore:
         checks); SettingsWriteError: it could not be saved. Either way nothing changed."""
         running = apply_parameter(settings, name, value, self._history)
         if is_calibration_parameter(name):
+            running.calibration.check()
             on_disk = self._reload_history(name)
             if name == CAL_VERSION:
                 history = on_disk.rolled_back(int(value))
@@ -158,7 +164,10 @@ class SettingsStore:
         self, calibration: CalibrationSet, kind: CalibrationKind | str
     ) -> CalibrationHistory:
         """Put a new calibration set in force as a new version (the sets before it stay
-        kept) and save it; returns the new history (its ``calibration`` is ``calibration``)."""
+        kept) and save it; returns the new history (its ``calibration`` is ``calibration``).
+        ValueError, before anything is written, when a term is out of its range or not a
+        finite number (``CalibrationSet.check``)."""
+        calibration.check()
         history = self._reload_history("the calibration").applied(calibration, kind, self._clock())
         self._save_history(history, "the calibration")
         return history

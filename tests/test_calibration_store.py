@@ -237,8 +237,14 @@ ENTRY = '[calibration]\nversion = 1\nkind = "gyro"\n'
         ("format = 2\n" + ENTRY + "[[history]]\nversion = 1\n", "version 1 appears twice"),
         ("format = 2\n" + ENTRY + "history = 3\n", "unknown key 'history'"),
         ("format = 2\n" + ENTRY + "[[history]]\nversion = 0\nbogus = 1\n", "#1 unknown key"),
-        ("format = 2\n" + ENTRY + "gyro_scale = [1, 1, nan]\n", "gyro_scale must be finite"),
-        ("format = 2\n" + ENTRY + "mag_diag = [1, true, 1]\n", "mag_diag must be a number"),
+        (
+            "format = 2\n" + ENTRY + "gyro_scale = [1, 1, nan]\n",
+            "gyro_scale[2] must be a finite number",
+        ),
+        (
+            "format = 2\n" + ENTRY + "mag_diag = [1, true, 1]\n",
+            "mag_diag[1] must be a number, got bool",
+        ),
         ("[calibration]\nversion = 1\n", "unknown key 'version'"),  # format 1 has no versions
         ("x = 1\n[calibration]\n", "unknown key 'x'"),
     ],

@@ -12,12 +12,21 @@ Model (all in the body frame FRD, after the board rotation):
   so a level vehicle reads level.
 
 The identity set changes nothing, so an uncalibrated device passes through unaltered.
+
+Every term has a sane range (``CALIBRATION_LIMITS``): a value outside it is not a calibration
+but a mistake (a hand-edited file, a hostile or garbled PARAM_SET), and a NaN or an infinity
+would turn every sample into NaN, so the estimator would stop while the link looks healthy.
+``CalibrationSet.problems()`` lists what is wrong; the calibration file, the parameters and an
+applied set are all checked with it before a set is put in force. The ranges are wide enough
+for any MPU-9250 (they contain ArduPilot's parameter ranges, which the MAVLink parameters keep)
+and tight enough that the corrected reading stays meaningful.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +34,54 @@ import numpy as np
 from bridge.records import ImuSample
 
 Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class TermLimits:
+    """The inclusive range of each element of a calibration term, in the term's unit;
+    ``nan_ok``: NaN is allowed and means "not set"."""
+
+    minimum: float
+    maximum: float
+    unit: str = ""
+    nan_ok: bool = False
+
+    def problem(self, value: object) -> str | None:
+        """Why ``value`` cannot be an element of the term (wrong type, non-finite, out of
+        range), or None. A boolean is not a number here, though Python counts it as one."""
+        if type(value) is bool or not isinstance(value, (int, float)):
+            return f"must be a number, got {type(value).__name__}"
+        if math.isnan(value):
+            return None if self.nan_ok else "must be a finite number, got nan"
+        if not math.isfinite(value):
+            return f"must be a finite number, got {value}"
+        if not self.minimum <= value <= self.maximum:
+            unit = f" {self.unit}" if self.unit else ""
+            return f"must be in {self.minimum:g}..{self.maximum:g}{unit}, got {value:.6g}"
+        return None
+
+
+STANDARD_GRAVITY = 9.80665
+AK8963_RANGE_UT = 4912.0
+"""The AK8963's full scale, +/-4912 uT: no hard-iron offset can be larger."""
+
+CALIBRATION_LIMITS: Mapping[str, TermLimits] = {
+    # The MPU-9250's zero-rate offset is +/-5 deg/s (0.087 rad/s); 1 rad/s is 57 deg/s.
+    "gyro_bias_rads": TermLimits(-1.0, 1.0, "rad/s"),
+    "gyro_temp_coeff_rads_per_degc": TermLimits(-0.1, 0.1, "rad/s/degC"),
+    "reference_temperature_c": TermLimits(-273.15, 150.0, "degC", nan_ok=True),
+    "gyro_scale": TermLimits(0.5, 2.0),
+    # An offset beyond the smallest full scale (2 g) leaves no reading to correct.
+    "accel_offset_mps2": TermLimits(-2.0 * STANDARD_GRAVITY, 2.0 * STANDARD_GRAVITY, "m/s^2"),
+    "accel_scale": TermLimits(0.5, 2.0),
+    "accel_offdiag": TermLimits(-0.5, 0.5),
+    "level_trim_rad": TermLimits(-math.radians(30.0), math.radians(30.0), "rad"),
+    "mag_offset_ut": TermLimits(-AK8963_RANGE_UT, AK8963_RANGE_UT, "uT"),
+    # ArduPilot's CompassCalibrator accepts a soft-iron diagonal of 0.2..5, off-diagonal +/-1.
+    "mag_diag": TermLimits(0.2, 5.0),
+    "mag_offdiag": TermLimits(-1.0, 1.0),
+}
+"""Each ``CalibrationSet`` field's sane range, per element."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +119,39 @@ class CalibrationSet:
             and self.mag_diag == c.mag_diag
             and self.mag_offdiag == c.mag_offdiag
         )
+
+    def problems(self) -> list[str]:
+        """What is wrong with this set, one line per bad element ("accel_scale[1] must be in
+        0.5..2, got 7"); empty for a set that can be put in force."""
+        found = []
+        for f in dataclasses.fields(self):
+            limits = CALIBRATION_LIMITS[f.name]
+            value = getattr(self, f.name)
+            default = getattr(IDENTITY_CALIBRATION, f.name)
+            length = len(default) if isinstance(default, tuple) else 0
+            if isinstance(value, tuple):
+                if len(value) != length:
+                    found.append(f"{f.name} must have {length} elements, got {len(value)}")
+                    continue
+                for i, element in enumerate(value):
+                    why = limits.problem(element)
+                    if why:
+                        found.append(f"{f.name}[{i}] {why}")
+            elif length:
+                found.append(f"{f.name} must be a list of {length} numbers")
+            else:
+                why = limits.problem(value)
+                if why:
+                    found.append(f"{f.name} {why}")
+        return found
+
+    def check(self) -> CalibrationSet:
+        """This set, or ValueError naming its first bad element (``problems``)."""
+        found = self.problems()
+        if found:
+            more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+            raise ValueError(f"calibration refused: {found[0]}{more}")
+        return self
 
     def mag_matrix(self) -> np.ndarray:
         return symmetric(self.mag_diag, self.mag_offdiag)

@@ -29,6 +29,14 @@ An old file (format 1, before versions) is a single ``[calibration]`` table of C
 fields; it loads as version 1 of kind "imported", and is rewritten in format 2 at the next
 change. A file that cannot be read is a ``CalibrationFileError`` naming the file and the key;
 it is never overwritten (``save`` refuses).
+
+Reading is defensive, since the file may have been edited by hand, cut short or replaced: only a
+regular file is opened (a FIFO is refused, not waited on), at most
+``bridge.regular_files.TEXT_FILE_MAX_BYTES`` (1 MB) of it, checked before it is read; text that
+is not UTF-8 is refused with the byte offset; every value must be of the right type (a boolean
+is not a number), finite and within its term's sane range
+(``bridge.calibration.model.CALIBRATION_LIMITS``); errors quote at most a short excerpt of a
+bad value. A set with a bad value is never written either (``dumps_history`` refuses it).
 """
 
 from __future__ import annotations
@@ -37,12 +45,14 @@ import dataclasses
 import datetime as dt
 import math
 import os
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet
+from bridge.calibration.model import CALIBRATION_LIMITS, IDENTITY_CALIBRATION, CalibrationSet
 from bridge.records import CalibrationKind
+from bridge.regular_files import FileTooLarge, NotARegularFile, NotUtf8, excerpt, read_text
 from bridge.toml_file import TOMLDecodeError, format_key, format_value, parse, write_atomically
 
 FORMAT = 2
@@ -178,6 +188,12 @@ def _trimmed(entries: tuple[CalibrationEntry, ...], current: int) -> Calibration
 
 
 def dumps_history(history: CalibrationHistory) -> str:
+    """The file's text for ``history``; ValueError when a kept set has a bad value
+    (``CalibrationSet.problems``), so a bad set never reaches the file."""
+    for entry in history.entries:
+        found = entry.calibration.problems()
+        if found:
+            raise ValueError(f"calibration version {entry.version} refused: {found[0]}")
     lines = [
         "# imu-bridge calibration: the set in force and the last few before it (body frame FRD;",
         "# model in bridge/calibration/model.py). Written by the bridge; CAL_VERSION rolls back.",
@@ -206,22 +222,24 @@ def loads_history(text: str, source: str = "<string>") -> CalibrationHistory:
         raise CalibrationFileError(f"{source}: not valid TOML: {exc}") from None
     version = document.get("format", 1)
     if isinstance(version, bool) or not isinstance(version, int):
-        raise CalibrationFileError(f"{source}: format must be a whole number, got {version!r}")
+        raise CalibrationFileError(
+            f"{source}: format must be a whole number, got {excerpt(version)}"
+        )
     if version == 1:
         table = _table(document, source)
         unknown = sorted(set(document) - {"calibration"})
         if unknown:
-            raise CalibrationFileError(f"{source}: unknown key {unknown[0]!r}")
+            raise CalibrationFileError(f"{source}: unknown key {excerpt(unknown[0])}")
         cal = _calibration(table, source, "[calibration]", set())
         return CalibrationHistory((CalibrationEntry(1, cal, KIND_IMPORTED),), 1)
     if version != FORMAT:
         raise CalibrationFileError(
-            f"{source}: format {version!r} is not one this imu-bridge reads (1 and {FORMAT}); "
+            f"{source}: format {version} is not one this imu-bridge reads (1 and {FORMAT}); "
             "was it written by a newer version?"
         )
     unknown = sorted(set(document) - {"format", "calibration", "history"})
     if unknown:
-        raise CalibrationFileError(f"{source}: unknown key {unknown[0]!r}")
+        raise CalibrationFileError(f"{source}: unknown key {excerpt(unknown[0])}")
     current = _entry(_table(document, source), source, "[calibration]")
     history = document.get("history", [])
     if not (isinstance(history, list) and all(isinstance(t, dict) for t in history)):
@@ -247,16 +265,16 @@ def _entry(table: dict[str, Any], source: str, where: str) -> CalibrationEntry:
     version = table.get("version")
     if isinstance(version, bool) or not isinstance(version, int) or version < 0:
         raise CalibrationFileError(
-            f"{source}: {where} version must be a whole number >= 0, got {version!r}"
+            f"{source}: {where} version must be a whole number >= 0, got {excerpt(version)}"
         )
     kind = table.get("kind", "unknown")
     if not (isinstance(kind, str) and kind):
-        raise CalibrationFileError(f"{source}: {where} kind must be a name, got {kind!r}")
+        raise CalibrationFileError(f"{source}: {where} kind must be a name, got {excerpt(kind)}")
     time = table.get("time")
     if time is not None and not (isinstance(time, dt.datetime) and time.tzinfo is not None):
         raise CalibrationFileError(
             f"{source}: {where} time must be a date and time with a zone such as "
-            f"2026-03-01T10:00:00Z, got {time!r}"
+            f"2026-03-01T10:00:00Z, got {excerpt(time)}"
         )
     cal = _calibration(table, source, where, set(_ENTRY_KEYS))
     return CalibrationEntry(version, cal, kind, time)
@@ -269,31 +287,35 @@ def _calibration(table: dict[str, Any], source: str, where: str, extra: set[str]
             continue
         if key not in _FIELDS:
             raise CalibrationFileError(
-                f"{source}: {where} unknown key {key!r}; expected one of {', '.join(_FIELDS)}"
+                f"{source}: {where} unknown key {excerpt(key)}; "
+                f"expected one of {', '.join(_FIELDS)}"
             )
         default = getattr(IDENTITY_CALIBRATION, key)
-        nan_ok = key == "reference_temperature_c"  # NaN: no temperature term
         if isinstance(default, tuple):
             if not (isinstance(value, list) and len(value) == len(default)):
                 raise CalibrationFileError(
                     f"{source}: {where} {key} must be a list of {len(default)} numbers, "
-                    f"got {value!r}"
+                    f"got {excerpt(value)}"
                 )
-            values[key] = tuple(_number(v, source, where, key, nan_ok) for v in value)
+            values[key] = tuple(
+                _number(v, source, where, f"{key}[{i}]", key) for i, v in enumerate(value)
+            )
         else:
-            values[key] = _number(value, source, where, key, nan_ok)
+            values[key] = _number(value, source, where, key, key)
     return CalibrationSet(**values)  # type: ignore[arg-type]
 
 
-def _number(value: object, source: str, where: str, key: str, nan_ok: bool) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise CalibrationFileError(f"{source}: {where} {key} must be a number, got {value!r}")
-    if not (math.isfinite(value) or (nan_ok and math.isnan(value))):
-        raise CalibrationFileError(
-            f"{source}: {where} {key} must be finite, got {value!r} (it would turn every sample "
-            "into nonsense)"
-        )
-    return float(value)
+def _number(value: object, source: str, where: str, name: str, key: str) -> float:
+    """``value`` as an element of term ``key`` (``name``: it, with its index), or an error
+    naming the file, the table and the key."""
+    why = CALIBRATION_LIMITS[key].problem(value)
+    if why is not None:
+        if "got" not in why:
+            why = f"{why}, got {excerpt(value)}"
+        if isinstance(value, float) and not math.isfinite(value):
+            why += " (it would turn every sample into nonsense)"
+        raise CalibrationFileError(f"{source}: {where} {name} {why}")
+    return float(typing.cast(float, value))
 
 
 def load_history(path: str | os.PathLike[str], missing_ok: bool = False) -> CalibrationHistory:
@@ -301,14 +323,19 @@ def load_history(path: str | os.PathLike[str], missing_ok: bool = False) -> Cali
     ``missing_ok``, else an error."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_text(p, "calibration file")
     except FileNotFoundError:
         if missing_ok:
             return CalibrationHistory.fresh()
         raise CalibrationFileError(f"calibration file {p} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        why = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
-        raise CalibrationFileError(f"cannot read calibration file {p}: {why}") from None
+    except NotUtf8 as exc:
+        raise CalibrationFileError(str(exc)) from None
+    except (NotARegularFile, FileTooLarge) as exc:
+        raise CalibrationFileError(exc.strerror) from None
+    except OSError as exc:
+        raise CalibrationFileError(
+            f"cannot read calibration file {p}: {exc.strerror or exc}"
+        ) from None
     return loads_history(text, str(p))
 
 
