@@ -277,3 +277,26 @@ def test_a_write_that_fails_leaves_the_old_file_intact(tmp_path: Path) -> None:
     assert len(lines) == 2
     assert cal.read_bytes() == before_cal and config.read_bytes() == before_config
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml", "config.toml"]
+
+
+def test_a_pipeline_refuses_an_applied_set_with_a_bad_term(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from bridge.mavlink.requests import ApplyCalibration
+    from bridge.pipeline import Pipeline
+    from bridge.sources.capture import MAGIC, CaptureSource
+
+    capture = tmp_path / "empty.capture"
+    capture.write_bytes(MAGIC)
+    pipeline = Pipeline(CaptureSource(capture))
+    for value in (math.nan, math.inf, 1e308):
+        bad = CalibrationSet(accel_scale=(1.0, value, 1.0))
+        pipeline.control.handle(ApplyCalibration(255, 190, "udpin:test", bad))
+        assert pipeline.settings.calibration.is_identity()
+        assert pipeline.calibrator.calibration.is_identity()
+        assert pipeline.control.store.history.versions == (0,)
+    assert caplog.text.count("calibration refused: accel_scale[1]") == 3
+    good = CalibrationSet(accel_scale=(1.0, 1.01, 1.0))
+    pipeline.control.handle(ApplyCalibration(255, 190, "udpin:test", good))
+    assert pipeline.calibrator.calibration.accel_scale == (1.0, 1.01, 1.0)
+    assert pipeline.control.store.history.versions == (0, 1)

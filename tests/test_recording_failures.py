@@ -249,7 +249,7 @@ def test_a_fifo_where_a_recording_goes_is_refused_not_waited_on(
 def test_a_device_is_refused_before_it_is_written(tmp_path: Path) -> None:
     exc = _within(10.0, lambda: TlogWriter(Path("/dev/null"), None))
     assert isinstance(exc, NotARegularFile)
-    assert "/dev/null is a character device" in str(exc)
+    assert "/dev/null: it is a character device" in str(exc)
 
 
 def test_a_fifo_given_as_a_capture_to_replay_is_refused(tmp_path: Path) -> None:
@@ -270,3 +270,53 @@ def test_a_run_file_name_taken_by_a_fifo_is_refused_in_the_run(tmp_path: Path) -
     assert isinstance(exc, OSError) and str(recording.tlog_path) in str(exc)
     assert recording.failed is None  # nothing was recorded, so nothing stopped
     assert not recording.capture_path.exists()
+
+
+def _limited(limit_bytes: int):
+    def setup() -> None:
+        import resource
+        import signal
+
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of being killed
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return setup
+
+
+def test_the_bridge_runs_on_when_its_recording_cannot_be_written(tmp_path: Path) -> None:
+    from bridge_harness import TIMEOUT_S, cli_bridge_command, free_udp_port
+
+    from bridge.mavlink import mavutil
+    from bridge.mavlink.connection import DIALECT
+
+    records = tmp_path / "records"
+    port = free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect=DIALECT)
+    err_path = tmp_path / "stderr.txt"
+    cmd = cli_bridge_command(tmp_path, port, "--record", str(records))
+    env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONDONTWRITEBYTECODE="1")
+    with err_path.open("w") as err:
+        proc = subprocess.Popen(
+            cmd, cwd=REPO, env=env, stderr=err, preexec_fn=_limited(LIMIT_BYTES)
+        )
+    try:
+        deadline = time.monotonic() + 4 * TIMEOUT_S
+        after_failure = 0
+        while after_failure < 50:
+            assert proc.poll() is None, err_path.read_text()
+            assert time.monotonic() < deadline, "no failure, or no MAVLink after it"
+            msg = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+            if msg is not None and "recording stopped" in err_path.read_text():
+                after_failure += 1
+    finally:
+        gcs.close()
+        proc.terminate()
+        proc.wait(timeout=20)
+    log = err_path.read_text()
+    assert proc.returncode in (0, -15), log
+    assert log.count("recording stopped") == 1 and "File too large" in log
+    assert "Traceback" not in log
+    files = sorted(records.iterdir())
+    assert [p.suffix for p in files] == [".capture", ".tlog"]
+    assert all(0 < p.stat().st_size <= LIMIT_BYTES for p in files)
+    assert len(list(iter_capture(files[0]))) > 0 and len(list(iter_tlog(files[1]))) > 0

@@ -5,6 +5,11 @@ SCALED_IMU in mG, mrad/s and mgauss (int16, saturated); HIGHRES_IMU in SI floats
 in gauss; temperatures in cdegC for the integer messages, where 0 means "not provided" (a real
 0 degC is sent as 1). Timestamps are bridge time: ``time_boot_ms``/``time_usec`` since bridge
 start.
+
+A builder never raises on a value that reaches it, so no estimate or sample can stop the
+stream: a float field gets NaN (MAVLink's "unknown") for NaN, an infinity or a value beyond
+float32's range (which would make pymavlink's packing raise OverflowError); integer fields
+saturate; a time that cannot be one is 0 ("unknown").
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, ImuSample
 
 INT16_MIN, INT16_MAX = -32768, 32767
 UINT16_MAX = 65535
+UINT64_MAX = (1 << 64) - 1
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest finite float32: anything larger packs as an OverflowError."""
 M = mavlink2
 HIGHRES_ACC = M.HIGHRES_IMU_UPDATED_XACC | M.HIGHRES_IMU_UPDATED_YACC | M.HIGHRES_IMU_UPDATED_ZACC
 HIGHRES_GYRO = (
@@ -42,6 +50,18 @@ MGAUSS_PER_UT = 10.0
 GAUSS_PER_UT = 0.01
 
 
+def f32(value: float) -> float:
+    """``value`` as a MAVLink float field can carry it: NaN when it is NaN, infinite or beyond
+    float32's range (so the message always packs), else the value itself."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+    if math.isfinite(x) and -FLOAT32_MAX <= x <= FLOAT32_MAX:
+        return x
+    return math.nan
+
+
 def saturate_int16(value: float) -> int:
     """Round to the nearest integer and clamp to int16; NaN becomes 0."""
     if math.isnan(value):
@@ -55,16 +75,18 @@ def saturate_int16(value: float) -> int:
 
 def time_boot_ms(time_s: float) -> int:
     """Seconds since bridge start -> uint32 milliseconds (wraps after 49.7 days); 0 if unknown."""
-    if not math.isfinite(time_s):
+    ms = time_s * 1000.0
+    if not math.isfinite(ms):
         return 0
-    return max(0, round(time_s * 1000.0)) & 0xFFFFFFFF
+    return max(0, round(ms)) & 0xFFFFFFFF
 
 
 def time_usec(time_s: float) -> int:
-    """Seconds since bridge start -> microseconds; 0 if unknown."""
-    if not math.isfinite(time_s):
+    """Seconds since bridge start -> uint64 microseconds (saturated); 0 if unknown."""
+    us = time_s * 1e6
+    if not math.isfinite(us):
         return 0
-    return max(0, round(time_s * 1e6))
+    return min(UINT64_MAX, max(0, round(us)))
 
 
 def temperature_cdegc(temperature_c: float) -> int:
@@ -103,6 +125,13 @@ def raw_imu(sample: ImuSample) -> mavlink2.MAVLink_raw_imu_message | None:
 def _vec3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float, float]:
     if values is None:
         return (0.0, 0.0, 0.0)
+    return (f32(values[0]), f32(values[1]), f32(values[2]))
+
+
+def _floats3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float, float]:
+    """Three values as floats, infinities and huge values kept (an int16 field saturates)."""
+    if values is None:
+        return (0.0, 0.0, 0.0)
     return (float(values[0]), float(values[1]), float(values[2]))
 
 
@@ -111,9 +140,9 @@ def scaled_imu(sample: ImuSample, mag_ut: np.ndarray | None) -> mavlink2.MAVLink
 
     ``mag_ut`` is the latest magnetometer reading (held between fresh ones), None if never.
     """
-    ax, ay, az = (saturate_int16(v * MG_PER_MPS2) for v in _vec3(sample.accel_mps2))
-    gx, gy, gz = (saturate_int16(v * 1000.0) for v in _vec3(sample.gyro_rads))
-    mx, my, mz = (saturate_int16(v * MGAUSS_PER_UT) for v in _vec3(mag_ut))
+    ax, ay, az = (saturate_int16(v * MG_PER_MPS2) for v in _floats3(sample.accel_mps2))
+    gx, gy, gz = (saturate_int16(v * 1000.0) for v in _floats3(sample.gyro_rads))
+    mx, my, mz = (saturate_int16(v * MGAUSS_PER_UT) for v in _floats3(mag_ut))
     return mavlink2.MAVLink_scaled_imu_message(
         time_boot_ms=time_boot_ms(sample.time_s),
         xacc=ax,
@@ -141,12 +170,12 @@ def highres_imu(
     if mag_updated and mag_ut is not None:
         updated |= HIGHRES_MAG
     temperature = 0.0
-    if not math.isnan(sample.temperature_c):
-        temperature = float(sample.temperature_c)
+    if not math.isnan(f32(sample.temperature_c)):
+        temperature = f32(sample.temperature_c)
         updated |= HIGHRES_TEMPERATURE
     ax, ay, az = _vec3(sample.accel_mps2)
     gx, gy, gz = _vec3(sample.gyro_rads)
-    mx, my, mz = (v * GAUSS_PER_UT for v in _vec3(mag_ut))
+    mx, my, mz = (f32(v * GAUSS_PER_UT) for v in _vec3(mag_ut))
     return mavlink2.MAVLink_highres_imu_message(
         time_usec=time_usec(sample.time_s),
         xacc=ax,
@@ -186,7 +215,7 @@ def attitude_quaternion(
     time_s: float, estimate: Estimate
 ) -> mavlink2.MAVLink_attitude_quaternion_message:
     """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z; repr_offset_q all zero ("not supported")."""
-    w, x, y, z = (float(v) for v in estimate.quaternion[:4])
+    w, x, y, z = (f32(v) for v in estimate.quaternion[:4])
     p, q, r = _vec3(estimate.rates_rads)
     return mavlink2.MAVLink_attitude_quaternion_message(
         time_boot_ms=time_boot_ms(time_s),
@@ -218,7 +247,7 @@ def covariance_triangle(matrix: np.ndarray) -> list[float]:
     m = np.asarray(matrix, dtype=float)
     if m.shape != (6, 6):
         raise ValueError(f"a 6x6 covariance matrix was expected, got shape {m.shape}")
-    return [float(m[i, j]) for i in range(6) for j in range(i, 6)]
+    return [f32(m[i, j]) for i in range(6) for j in range(i, 6)]
 
 
 def _covariance3(cov: np.ndarray | None, what: str) -> np.ndarray | None:
@@ -267,24 +296,25 @@ def odometry(
     modulo 256 (uint8; receivers look for a change).
     """
     q = np.asarray(estimate.quaternion[:4], dtype=float)
-    r = quat.to_matrix(q)
-    x, y, z = _vec3(estimate.position_m)
-    v_ned = np.array(_vec3(estimate.velocity_mps))
-    vx, vy, vz = (float(v) for v in r.T @ v_ned)
-    p, qr, rr = _vec3(estimate.rates_rads)
+    with np.errstate(all="ignore"):  # a NaN or huge estimate gives NaN fields, not warnings
+        r = quat.to_matrix(q)
+        x, y, z = _vec3(estimate.position_m)
+        v_ned = np.array(_vec3(estimate.velocity_mps))
+        vx, vy, vz = (f32(v) for v in r.T @ v_ned)
+        p, qr, rr = _vec3(estimate.rates_rads)
 
-    pose = np.full((6, 6), math.nan)
-    position_cov = _covariance3(estimate.position_covariance, "position_covariance")
-    attitude_cov = _covariance3(estimate.attitude_covariance, "attitude_covariance")
-    if position_cov is not None:
-        pose[:3, :3] = position_cov
-    if attitude_cov is not None:
-        pose[3:, 3:] = attitude_cov
+        pose = np.full((6, 6), math.nan)
+        position_cov = _covariance3(estimate.position_covariance, "position_covariance")
+        attitude_cov = _covariance3(estimate.attitude_covariance, "attitude_covariance")
+        if position_cov is not None:
+            pose[:3, :3] = position_cov
+        if attitude_cov is not None:
+            pose[3:, 3:] = attitude_cov
 
-    twist = np.full((6, 6), math.nan)
-    velocity_cov = _covariance3(estimate.velocity_covariance, "velocity_covariance")
-    if velocity_cov is not None:
-        twist[:3, :3] = r.T @ velocity_cov @ r
+        twist = np.full((6, 6), math.nan)
+        velocity_cov = _covariance3(estimate.velocity_covariance, "velocity_covariance")
+        if velocity_cov is not None:
+            twist[:3, :3] = r.T @ velocity_cov @ r
 
     return mavlink2.MAVLink_odometry_message(
         time_usec=time_usec(time_s),
@@ -293,7 +323,7 @@ def odometry(
         x=x,
         y=y,
         z=z,
-        q=[float(v) for v in q],
+        q=[f32(v) for v in q],
         vx=vx,
         vy=vy,
         vz=vz,

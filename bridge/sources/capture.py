@@ -102,7 +102,7 @@ def _open_capture(path: str) -> BinaryIO:
     except FileNotFoundError:
         raise SourceError(f"capture file {path} not found") from None
     except NotARegularFile as exc:
-        raise SourceError(str(exc)) from None
+        raise SourceError(exc.strerror) from None
     except OSError as exc:
         raise SourceError(f"cannot read capture file {path}: {exc.strerror or exc}") from exc
     head = file.read(len(MAGIC))
