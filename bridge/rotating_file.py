@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
@@ -228,10 +227,7 @@ class RotatingFile:
 
 
 def _close_quietly(file: BinaryIO) -> None:
-    """Close ``file`` even when its buffer cannot be flushed (the data is lost either way)."""
-    try:
+    """Close ``file`` even when its buffer cannot be flushed (the data is lost either way): a
+    buffered file closes its descriptor even when the final flush fails."""
+    with contextlib.suppress(OSError):
         file.close()
-    except OSError:
-        # A buffered file whose flush failed keeps its buffer and stays open; drop both.
-        with contextlib.suppress(OSError, ValueError):
-            os.close(file.fileno())

@@ -141,6 +141,14 @@ def test_a_hand_edited_calibration_names_the_file_and_the_key(
     assert message in str(info.value)
 
 
+@pytest.mark.parametrize("kind", ["k" * 41, "line\\nbreak", ""])
+def test_what_made_a_set_is_a_short_printable_name(tmp_path: Path, kind: str) -> None:
+    path = tmp_path / "calibration.toml"
+    path.write_text(f'format = 2\n[calibration]\nversion = 1\nkind = "{kind}"\n', "utf-8")
+    with pytest.raises(CalibrationFileError, match="kind must be a name of at most 40"):
+        load_history(path)
+
+
 def test_a_bad_value_in_the_history_is_refused_too(tmp_path: Path) -> None:
     path = tmp_path / "calibration.toml"
     path.write_text(

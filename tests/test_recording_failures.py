@@ -314,7 +314,11 @@ def test_the_bridge_runs_on_when_its_recording_cannot_be_written(tmp_path: Path)
         proc.wait(timeout=20)
     log = err_path.read_text()
     assert proc.returncode in (0, -15), log
-    assert log.count("recording stopped") == 1 and "File too large" in log
+    # Each file says once why it stopped (once the run's recording watches its capture too,
+    # the first failure stops both and is the only one).
+    assert "File too large" in log
+    assert 1 <= log.count("recording stopped") <= 2
+    assert log.count("tlog recording stopped") <= 1 and log.count("capture recording stopped") <= 1
     assert "Traceback" not in log
     files = sorted(records.iterdir())
     assert [p.suffix for p in files] == [".capture", ".tlog"]

@@ -68,6 +68,9 @@ KIND_PARAMETERS = "parameters"
 KIND_APPLIED = "applied"
 """A whole set put in force from outside a calibration routine (``ApplyCalibration``)."""
 
+KIND_MAX_CHARS = 40
+"""What made a set is a short name (it is shown in CAL_VERSION's list of versions)."""
+
 _FIELDS = {f.name: f for f in dataclasses.fields(CalibrationSet)}
 _ENTRY_KEYS = ("version", "kind", "time")
 
@@ -268,8 +271,11 @@ def _entry(table: dict[str, Any], source: str, where: str) -> CalibrationEntry:
             f"{source}: {where} version must be a whole number >= 0, got {excerpt(version)}"
         )
     kind = table.get("kind", "unknown")
-    if not (isinstance(kind, str) and kind):
-        raise CalibrationFileError(f"{source}: {where} kind must be a name, got {excerpt(kind)}")
+    if not (isinstance(kind, str) and kind and len(kind) <= KIND_MAX_CHARS and kind.isprintable()):
+        raise CalibrationFileError(
+            f"{source}: {where} kind must be a name of at most {KIND_MAX_CHARS} printable "
+            f"characters, got {excerpt(kind)}"
+        )
     time = table.get("time")
     if time is not None and not (isinstance(time, dt.datetime) and time.tzinfo is not None):
         raise CalibrationFileError(

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge import __version__
-from bridge.mavlink.messages import UINT16_MAX, time_boot_ms
+from bridge.mavlink.messages import UINT16_MAX, f32, time_boot_ms
 from bridge.records import Estimate, LinkHealth
 
 STATUSTEXT_CHUNK_BYTES = 50
@@ -123,7 +123,7 @@ def named_value_float(
     return mavlink2.MAVLink_named_value_float_message(
         time_boot_ms=time_boot_ms(time_s),
         name=_value_name("NAMED_VALUE_FLOAT", name),
-        value=float(value),
+        value=f32(value),  # NaN for a value float32 cannot carry, so it always packs
     )
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.mavlink import messages
+from bridge.mavlink import messages, status_messages
 from bridge.records import Estimate, EstimatorFlags, ImuSample, RawSample
 
 EXTREMES = [math.nan, math.inf, -math.inf, 1e308, -1e308, 3.5e38, -3.5e38]
@@ -59,6 +59,7 @@ def builds(value: float):
     yield messages.local_position_ned(value, e)
     yield messages.odometry(value, e, 1 << 40)
     yield messages.odometry(value, estimate(value, covariances=False), 3)
+    yield status_messages.named_value_float(value, status_messages.MAG_HEADING_NAME, value)
 
 
 def round_trip(msg):
