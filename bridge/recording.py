@@ -22,6 +22,7 @@ of a run's name is refused when the file is opened, never waited on.
 from __future__ import annotations
 
 import dataclasses
+import stat
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from bridge.regular_files import kind_of
 from bridge.rotating_file import FailureHandler
 from bridge.tlog import TlogWriter
 
@@ -97,9 +99,11 @@ class RunRecording:
         self._tlog_clock = tlog_clock
         folder = Path(settings.folder)
         if folder.exists() and not folder.is_dir():
+            mode = folder.stat().st_mode
+            what = "a file" if stat.S_ISREG(mode) else kind_of(mode)
             raise RecordingError(
                 f"--record takes a folder, where each run keeps a capture and a tlog; "
-                f"{folder} is a file"
+                f"{folder} is {what}"
             )
         try:
             folder.mkdir(parents=True, exist_ok=True)

@@ -308,3 +308,17 @@ def test_a_pipeline_refuses_an_applied_set_with_a_bad_term(
     pipeline.control.handle(ApplyCalibration(255, 190, "udpin:test", good))
     assert pipeline.calibrator.calibration.accel_scale == (1.0, 1.01, 1.0)
     assert pipeline.control.store.history.versions == (0, 1)
+
+
+def test_a_bad_set_is_never_written_to_a_calibration_file(tmp_path: Path) -> None:
+    path = tmp_path / "calibration.toml"
+    save(CalibrationSet(mag_diag=(1.1, 1.0, 1.0)), path)
+    before = path.read_bytes()
+    for bad in (
+        CalibrationSet(mag_diag=(math.nan, 1.0, 1.0)),
+        CalibrationSet(gyro_bias_rads=(0.0, 1e308, 0.0)),
+        CalibrationSet(accel_scale=(1.0, 1.0, 0.1)),
+    ):
+        with pytest.raises(CalibrationFileError, match="refused"):
+            save(bad, path)
+    assert path.read_bytes() == before

@@ -324,3 +324,13 @@ def test_the_bridge_runs_on_when_its_recording_cannot_be_written(tmp_path: Path)
     assert [p.suffix for p in files] == [".capture", ".tlog"]
     assert all(0 < p.stat().st_size <= LIMIT_BYTES for p in files)
     assert len(list(iter_capture(files[0]))) > 0 and len(list(iter_tlog(files[1]))) > 0
+
+
+def test_record_given_a_fifo_says_what_it_is(tmp_path: Path) -> None:
+    from bridge.recording import RecordingError
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    exc = _within(10.0, lambda: RunRecording(RecordingSettings(fifo)))
+    assert isinstance(exc, RecordingError)
+    assert f"{fifo} is a FIFO (named pipe)" in str(exc) and "takes a folder" in str(exc)

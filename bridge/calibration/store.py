@@ -76,7 +76,8 @@ _ENTRY_KEYS = ("version", "kind", "time")
 
 
 class CalibrationFileError(ValueError):
-    """A calibration file that cannot be read, with the reason and the file's path."""
+    """A calibration file that cannot be read, with the reason and the file's path; or a set
+    that must not be written to one (a term out of its range)."""
 
 
 def utc_now() -> dt.datetime:
@@ -191,12 +192,12 @@ def _trimmed(entries: tuple[CalibrationEntry, ...], current: int) -> Calibration
 
 
 def dumps_history(history: CalibrationHistory) -> str:
-    """The file's text for ``history``; ValueError when a kept set has a bad value
-    (``CalibrationSet.problems``), so a bad set never reaches the file."""
+    """The file's text for ``history``; ``CalibrationFileError`` when a kept set has a bad
+    value (``CalibrationSet.problems``), so a bad set never reaches the file."""
     for entry in history.entries:
         found = entry.calibration.problems()
         if found:
-            raise ValueError(f"calibration version {entry.version} refused: {found[0]}")
+            raise CalibrationFileError(f"calibration version {entry.version} refused: {found[0]}")
     lines = [
         "# imu-bridge calibration: the set in force and the last few before it (body frame FRD;",
         "# model in bridge/calibration/model.py). Written by the bridge; CAL_VERSION rolls back.",
