@@ -28,14 +28,23 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
-TOMLDecodeError = tomllib.TOMLDecodeError
-
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
 
+class TOMLDecodeError(ValueError):
+    """Text that is not a TOML document the bridge can read; the message says where."""
+
+
 def parse(text: str) -> dict[str, Any]:
-    """The TOML document ``text`` as a dict (raises ``TOMLDecodeError``)."""
-    return tomllib.loads(text)
+    """The TOML document ``text`` as a dict; ``TOMLDecodeError`` for anything ``tomllib``
+    cannot read, including values nested so deeply that its parser would exhaust the stack
+    (a hostile ``x = [[[[...`` raises RecursionError inside ``tomllib``)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise TOMLDecodeError(str(exc)) from None
+    except RecursionError:
+        raise TOMLDecodeError("arrays or tables nested too deeply") from None
 
 
 def format_key(key: str) -> str:

@@ -18,8 +18,8 @@ import pytest
 from bridge_harness import REPO
 
 from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet
-from bridge.calibration.store import CalibrationFileError, load_history, save
-from bridge.config import ConfigError, load_config
+from bridge.calibration.store import CalibrationFileError, CalibrationHistory, load_history, save
+from bridge.config import Config, ConfigError, load_config
 from bridge.regular_files import EXCERPT_CHARS, TEXT_FILE_MAX_BYTES
 from bridge.settings import DEFAULT_PIPELINE_SETTINGS
 from bridge.settings_store import SettingsStore, SettingsWriteError
@@ -322,3 +322,29 @@ def test_a_bad_set_is_never_written_to_a_calibration_file(tmp_path: Path) -> Non
         with pytest.raises(CalibrationFileError, match="refused"):
             save(bad, path)
     assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize("nesting", ["[" * 100_000, "{a = " * 100_000])
+def test_deeply_nested_values_are_invalid_toml_not_a_crash(
+    tmp_path: Path, loader, nesting: str
+) -> None:
+    load, error, _ = loader
+    path = tmp_path / "nested.toml"
+    path.write_text(f"x = {nesting}\n", encoding="utf-8")
+    with pytest.raises(error, match=f"{path}: not valid TOML: arrays or tables nested too deeply"):
+        load(path)
+
+
+def test_a_truncated_calibration_file_is_named_and_never_overwritten(tmp_path: Path) -> None:
+    cal = tmp_path / "calibration.toml"
+    save(CalibrationSet(gyro_bias_rads=(0.01, 0.02, 0.03)), cal)
+    text = cal.read_bytes()
+    cut = text[: text.index(b"gyro_bias_rads") + len(b"gyro_bias_rads = [0.01, 0.")]
+    cal.write_bytes(cut)
+    with pytest.raises(CalibrationFileError, match=f"{cal}: not valid TOML"):
+        load_history(cal)
+    # A store opened before the file was cut: it reads the file again before it writes.
+    store = SettingsStore(Config(), CalibrationHistory.fresh(), None, cal)
+    with pytest.raises(SettingsWriteError, match="fix or remove the file"):
+        store.apply_calibration(IDENTITY_CALIBRATION, "gyro")
+    assert cal.read_bytes() == cut
