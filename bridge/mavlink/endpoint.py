@@ -161,6 +161,7 @@ class MavlinkEndpoint:
                         self._build_once,
                         self._traffic,
                         self._clock(),
+                        self._client_joined,
                     )
                 )
         except EndpointError:
@@ -210,7 +211,8 @@ class MavlinkEndpoint:
         """New settings while running: the default stream rates apply at once on every
         connection (streams a ground station set keep their rate). Outputs and MAVLink ids
         cannot change under a running ground station's feet: a change of those is logged and
-        takes effect when the bridge starts again."""
+        takes effect when the bridge starts again, as do the client limits (``max_clients``,
+        ``client_timeout_s``, ``client_messages_per_s``, ``client_message_burst``)."""
         old = self._settings
         fixed = ("outputs", "system_id", "component_id")
         if any(getattr(settings, name) != getattr(old, name) for name in fixed):
@@ -317,8 +319,9 @@ class MavlinkEndpoint:
             self._traffic.writer.flush_if_due()
 
     def poll(self) -> list[EndpointRequest]:
-        """Reads and answers everything waiting on every connection, without blocking;
-        returns what the pipeline has to do."""
+        """Reads and answers what waits on every output, without blocking, at most
+        ``links.MAX_DATAGRAMS_PER_RECEIVE`` packets per output (the rest waits for the next
+        call); forgets udpin clients that fell silent; returns what the pipeline has to do."""
         requests: list[EndpointRequest] = []
         if not self._open:
             return requests
@@ -396,6 +399,12 @@ class MavlinkEndpoint:
             self._sample_period_s,
             min_clock_interval_s=1.0 / s.clock_stream_max_hz,
         )
+
+    def _client_joined(self, client: Client) -> None:
+        """A client was just made (for a udpin sender's first valid packet, or an output's far
+        end when it opens), before its first packet is parsed with ``client.mav``: the place
+        to set up MAVLink 2 signing on it. A udpin sender becomes a client only if one of its
+        packets then passes ``_authorized``. Nothing to do now."""
 
     def _authorized(self, client: Client, msg: Any) -> bool:
         """Whether ``msg`` from ``client`` may be handled; every decoded message passes here

@@ -169,8 +169,10 @@ class Link:
         new_schedule: Callable[[], StreamSchedule],
         build_once: OnceBuilder,
         traffic: TrafficLog,
+        on_new_client: Callable[[Client], None] | None = None,
     ):
         self.url = url
+        self._on_new_client = on_new_client
         self.kind = parse_connection_string(url).kind
         self._settings = settings
         self._new_schedule = new_schedule
@@ -206,7 +208,10 @@ class Link:
     def _new_client(self, address: tuple[str, int] | None, mav: Any, now_s: float) -> Client:
         s = self._settings
         limiter = TokenBucket(s.client_messages_per_s, s.client_message_burst, now_s)
-        return Client(self, address, mav, self._new_schedule(), limiter, now_s)
+        client = Client(self, address, mav, self._new_schedule(), limiter, now_s)
+        if self._on_new_client is not None:
+            self._on_new_client(client)  # before its first packet is parsed with client.mav
+        return client
 
     def open(self, now_s: float) -> None:
         """Open the transport; raises ``EndpointError``."""
@@ -223,6 +228,8 @@ class Link:
                 )
             self.udp = UdpSocket(parse_connection_string(self.url))
             self._stranger_mav = new_mav(None, s.system_id, s.component_id)
+            """Parses datagrams from senders that are not clients, only to see whether one
+            holds a valid packet; the client then made parses it again with its own ``mav``."""
             self._strangers = TokenBucket(s.client_messages_per_s, s.client_message_burst, now_s)
             if self.kind == "udpout":
                 mav = new_mav(self.udp.writer(None), s.system_id, s.component_id)
@@ -340,17 +347,20 @@ class Link:
         client = self._new_client(address, mav, now_s)
         client.limiter.take(now_s)  # its first datagram counts against its own share too
         before = len(out.messages)
-        for msg in self._parse(mav, data, count=False):
-            self._accept(client, msg, now_s, authorized, out)
+        for index, msg in enumerate(self._parse(mav, data)):
+            if index == 0 or client.limiter.take(now_s):
+                self._accept(client, msg, now_s, authorized, out)
+            else:
+                self._rate_limited(client)
         if len(out.messages) > before:
             self._table.add(client)
             self._full_logged = False
             log.info("MAVLink client %s connected", client.name)
 
-    def _parse(self, mav: Any, data: bytes, count: bool = True) -> list[Any]:
+    def _parse(self, mav: Any, data: bytes) -> list[Any]:
         """The messages in one datagram, parsed on their own (a truncated packet must not
-        swallow the next datagram's); undecodable runs are counted (when ``count``), not
-        returned."""
+        swallow the next datagram's); undecodable runs (a bad signature, once signing is set
+        up on ``mav``, among them) are counted, not returned."""
         try:
             parsed = mav.parse_buffer(data) or []
         except Exception:  # hostile input must never stop the endpoint
@@ -361,7 +371,7 @@ class Link:
             _discard_partial(mav)
         if not parsed and bad == 0 and data:
             bad = 1  # an exception inside pymavlink's parser
-        if count and bad:
+        if bad:
             self.bad_packets += bad
             self._warn_bad_once(bad)
         return [msg for msg in parsed if msg.get_type() != "BAD_DATA"]
@@ -419,8 +429,10 @@ def open_link(
     build_once: OnceBuilder,
     traffic: TrafficLog,
     now_s: float,
+    on_new_client: Callable[[Client], None] | None = None,
 ) -> Link:
-    """Open one output; raises ``EndpointError``."""
-    link = Link(url, settings, new_schedule, build_once, traffic)
+    """Open one output; raises ``EndpointError``. ``on_new_client`` sees every client made
+    (with its ``mav``) before anything is parsed or sent with it."""
+    link = Link(url, settings, new_schedule, build_once, traffic, on_new_client)
     link.open(now_s)
     return link

@@ -20,6 +20,11 @@ MAX_DATAGRAM_BYTES = 2048
 """Bytes read of one datagram (the rest is discarded by the kernel): a MAVLink 2 packet is at
 most 280 bytes, so this holds several, and bounds the work one datagram can cause."""
 
+RECEIVE_BUFFER_BYTES = 1 << 20
+"""Receive buffer asked of a udpin socket (the kernel caps it at net.core.rmem_max): room for
+the datagrams of a burst while the bridge is busy with a sample, so a flood from one sender
+crowds out fewer of another's."""
+
 Address = tuple[str, int]
 
 
@@ -61,6 +66,7 @@ class UdpSocket:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             if spec.kind == "udpin":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
                 sock.bind(address)  # no SO_REUSEADDR: a busy port is an error, not shared
             else:
                 sock.bind((_source_address(address), 0))

@@ -15,9 +15,10 @@ from clients_testkit import (
     poll_until,
     raw_socket,
 )
-from mavlink_testkit import WAIT_S, Peer, connect, of_type, publish_run
+from mavlink_testkit import WAIT_S, Peer, connect, free_udp_port, of_type, publish_run
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.mavlink import EndpointSettings, MavlinkEndpoint
 from bridge.mavlink.commands import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, MAV_CMD_SET_MESSAGE_INTERVAL
 from bridge.mavlink.requests import ResetEstimator
 from bridge.mavlink.streams import MSG_ATTITUDE, MSG_HEARTBEAT
@@ -278,3 +279,35 @@ def test_udpout_destination_not_listening_yet_is_not_an_error(endpoints, clock):
         assert stats.send_errors == stats.receive_errors == 0
     finally:
         later.close()
+
+
+class Signing(MavlinkEndpoint):
+    """An endpoint that sets up MAVLink 2 signing on every client it makes, as a signing
+    setting would: only signed packets then decode."""
+
+    KEY = bytes(range(32))
+
+    def _client_joined(self, client) -> None:
+        client.mav.signing.secret_key = self.KEY
+        client.mav.signing.sign_outgoing = True
+        client.mav.signing.link_id = 1
+
+
+def test_each_client_can_be_set_up_for_signing_before_its_first_packet(clock, stations):
+    port = free_udp_port()
+    endpoint = Signing(EndpointSettings(outputs=(f"udpin:127.0.0.1:{port}",)), clock=clock)
+    endpoint.open()
+    try:
+        unsigned = stations(port)
+        unsigned.heartbeat()
+        poll_until(endpoint, lambda: endpoint.stats.bad_packets >= 1)
+        assert endpoint.stats.clients == 0
+        signed = stations(port)
+        signed.conn.setup_signing(Signing.KEY, sign_outgoing=True)
+        join(endpoint, signed)
+        endpoint.tick()
+        (heartbeat,) = wait_kinds(signed, "HEARTBEAT", 1)
+        assert heartbeat.get_signed()
+        assert endpoint.stats.clients == 1
+    finally:
+        endpoint.close()

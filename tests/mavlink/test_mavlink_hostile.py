@@ -17,6 +17,7 @@ from test_mavlink_params import make_table
 
 from bridge.mavlink import EndpointSettings, MavlinkEndpoint
 from bridge.mavlink.commands import MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL
+from bridge.mavlink.links import MAX_DATAGRAMS_PER_RECEIVE
 from bridge.mavlink.requests import SetParameter
 from bridge.mavlink.streams import MSG_ATTITUDE
 
@@ -335,3 +336,23 @@ def test_unauthorized_messages_reach_no_handler(clock, stations):
         assert [m.get_type() for m in gcs.received] == []
     finally:
         endpoint.close()
+
+
+def test_one_poll_takes_a_bounded_number_of_datagrams(endpoints, stations, clock):
+    endpoint, port = listening(
+        endpoints, clock=clock, client_messages_per_s=1e6, client_message_burst=100_000
+    )
+    gcs = stations(port)
+    join(endpoint, gcs)
+    sock = raw_socket(port)
+    try:
+        count = 2 * MAX_DATAGRAMS_PER_RECEIVE + 50
+        for k in range(count):
+            sock.send(ping(k))
+        time.sleep(0.05)
+        before = handled(endpoint)
+        endpoint.poll()
+        assert 0 < handled(endpoint) - before <= MAX_DATAGRAMS_PER_RECEIVE
+        poll_until(endpoint, lambda: handled(endpoint) >= before + count)
+    finally:
+        sock.close()
