@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from bridge.records import ImuSample
+from bridge.records import STANDARD_GRAVITY_MPS2, ImuSample
 
 Vec3 = tuple[float, float, float]
 
@@ -49,19 +50,19 @@ class TermLimits:
     def problem(self, value: object) -> str | None:
         """Why ``value`` cannot be an element of the term (wrong type, non-finite, out of
         range), or None. A boolean is not a number here, though Python counts it as one."""
-        if type(value) is bool or not isinstance(value, (int, float)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
             return f"must be a number, got {type(value).__name__}"
-        if math.isnan(value):
+        x = float(value)
+        if math.isnan(x):
             return None if self.nan_ok else "must be a finite number, got nan"
-        if not math.isfinite(value):
-            return f"must be a finite number, got {value}"
-        if not self.minimum <= value <= self.maximum:
+        if not math.isfinite(x):
+            return f"must be a finite number, got {x}"
+        if not self.minimum <= x <= self.maximum:
             unit = f" {self.unit}" if self.unit else ""
-            return f"must be in {self.minimum:g}..{self.maximum:g}{unit}, got {value:.6g}"
+            return f"must be in {self.minimum:g}..{self.maximum:g}{unit}, got {x:.6g}"
         return None
 
 
-STANDARD_GRAVITY = 9.80665
 AK8963_RANGE_UT = 4912.0
 """The AK8963's full scale, +/-4912 uT: no hard-iron offset can be larger."""
 
@@ -72,7 +73,9 @@ CALIBRATION_LIMITS: Mapping[str, TermLimits] = {
     "reference_temperature_c": TermLimits(-273.15, 150.0, "degC", nan_ok=True),
     "gyro_scale": TermLimits(0.5, 2.0),
     # An offset beyond the smallest full scale (2 g) leaves no reading to correct.
-    "accel_offset_mps2": TermLimits(-2.0 * STANDARD_GRAVITY, 2.0 * STANDARD_GRAVITY, "m/s^2"),
+    "accel_offset_mps2": TermLimits(
+        -2.0 * STANDARD_GRAVITY_MPS2, 2.0 * STANDARD_GRAVITY_MPS2, "m/s^2"
+    ),
     "accel_scale": TermLimits(0.5, 2.0),
     "accel_offdiag": TermLimits(-0.5, 0.5),
     "level_trim_rad": TermLimits(-math.radians(30.0), math.radians(30.0), "rad"),
