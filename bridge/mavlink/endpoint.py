@@ -45,6 +45,15 @@ from bridge.mavlink.endpoint_settings import DEFAULT_ENDPOINT_SETTINGS, Endpoint
 from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog, open_link
 from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
+from bridge.mavlink.signing import (
+    SignedMavlink,
+    SigningKey,
+    SigningKeyError,
+    SigningStats,
+    carries_signature,
+    load_signing_key,
+    needs_signature,
+)
 from bridge.mavlink.stream_requests import log_interval_request, request_data_stream
 from bridge.mavlink.streams import StreamSchedule
 from bridge.parameter_table import ParameterTable
@@ -66,6 +75,7 @@ __all__ = [
     "ResetEstimator",
 ]
 
+MAV_SEVERITY_WARNING = 4
 _MISSING = object()
 _CHANGE_PLAN = tuple(
     (row.msg_id, row.change_key) for row in registry.SAMPLE_ROWS if row.change_key is not None
@@ -100,6 +110,12 @@ class MavlinkEndpoint:
         self._sample_period_s: float | None = None
         self._text_id = 0
         self._handler_failures = 0
+        self._signing_key: SigningKey | None = None
+        """The MAVLink 2 signing key while the endpoint is open with signing on."""
+        self._next_link_id = 0
+        self._signing = SigningStats()
+        self._refusal_told: set[Client] = set()
+        """Clients already told (log and STATUSTEXT) that their unsigned messages are refused."""
         """Messages a handler failed on (logged with the traceback the first time)."""
         self._state = registry.Published()
         """What the message builders read."""
@@ -145,6 +161,12 @@ class MavlinkEndpoint:
                 "no MAVLink outputs configured: give at least one connection string, "
                 "e.g. udpout:127.0.0.1:14550"
             )
+        self._signing_key = None
+        if self._settings.signing_key_file:
+            try:
+                self._signing_key = load_signing_key(self._settings.signing_key_file)
+            except SigningKeyError as exc:
+                raise EndpointError(f"MAVLink signing: {exc}") from None
         seen: set[str] = set()
         for url in outputs:
             if url in seen:
@@ -214,10 +236,11 @@ class MavlinkEndpoint:
         takes effect when the bridge starts again, as do the client limits (``max_clients``,
         ``client_timeout_s``, ``client_messages_per_s``, ``client_message_burst``)."""
         old = self._settings
-        fixed = ("outputs", "system_id", "component_id")
+        fixed = ("outputs", "system_id", "component_id", "signing_key_file")
         if any(getattr(settings, name) != getattr(old, name) for name in fixed):
             log.warning(
-                "MAVLink outputs and ids take effect at the next start; keeping %s as %d:%d",
+                "MAVLink outputs, ids and the signing key take effect at the next start; "
+                "keeping %s as %d:%d",
                 ", ".join(old.outputs),
                 old.system_id,
                 old.component_id,
@@ -227,6 +250,7 @@ class MavlinkEndpoint:
                 outputs=old.outputs,
                 system_id=old.system_id,
                 component_id=old.component_id,
+                signing_key_file=old.signing_key_file,
             )
         self._settings = settings
         rates = settings.default_rates_hz()
@@ -358,7 +382,13 @@ class MavlinkEndpoint:
 
     @property
     def stats(self) -> EndpointStats:
-        return EndpointStats(tuple(link.stats() for link in self._links))
+        signing = None if self._signing_key is None else dataclasses.replace(self._signing)
+        return EndpointStats(tuple(link.stats() for link in self._links), signing)
+
+    @property
+    def signing(self) -> bool:
+        """Whether the endpoint is open with MAVLink 2 signing on."""
+        return self._signing_key is not None
 
     # links.Outbox, for the parameter and calibration protocols
 
@@ -402,16 +432,54 @@ class MavlinkEndpoint:
 
     def _client_joined(self, client: Client) -> None:
         """A client was just made (for a udpin sender's first valid packet, or an output's far
-        end when it opens), before its first packet is parsed with ``client.mav``: the place
-        to set up MAVLink 2 signing on it. A udpin sender becomes a client only if one of its
-        packets then passes ``_authorized``. Nothing to do now."""
+        end when it opens), before its first packet is parsed with ``client.mav``: with
+        signing on, its pymavlink object signs what it sends and checks signatures (its own
+        link id, so the streams of signed packets stay apart). A udpin sender becomes a client
+        only if one of its packets then passes ``_authorized``."""
+        key = self._signing_key
+        if key is None:
+            return
+        mav = client.mav
+        if not isinstance(mav, SignedMavlink):
+            raise TypeError(f"client {client.name} has no signing-capable MAVLink object")
+        mav.enable_signing(key, link_id=self._next_link_id)
+        self._next_link_id = (self._next_link_id + 1) % 256
 
     def _authorized(self, client: Client, msg: Any) -> bool:
         """Whether ``msg`` from ``client`` may be handled; every decoded message passes here
-        before any handler (commands, PARAM_SET, calibration ACKs, stream requests). A refused
-        one is counted in ``stats.packets_rejected``. The place for MAVLink 2 signing checks
-        (``client.mav`` is the client's own pymavlink object); everything is accepted now."""
-        return True
+        before any handler. With signing on, the messages that change the bridge's state or
+        make it act (``signing.REQUIRES_SIGNATURE``: commands, PARAM_SET, calibration ACKs,
+        stream requests, FTP) need a good signature; the rest (HEARTBEAT, PING, parameter
+        reads) is served to anyone, so telemetry flows to ground stations without the key.
+        A refusal is counted (``stats.signing``, and ``packets_rejected``) and told once per
+        client in the log and by STATUSTEXT, never answered packet by packet (a flood of
+        unsigned commands gets no flood of answers)."""
+        if self._signing_key is None or not needs_signature(msg):
+            return True
+        if msg.get_signed():
+            self._signing.signed += 1
+            return True
+        badly_signed = carries_signature(msg)
+        if badly_signed:
+            self._signing.badly_signed_refused += 1
+        else:
+            self._signing.unsigned_refused += 1
+        if client not in self._refusal_told:
+            if len(self._refusal_told) > 4 * self._settings.max_clients:
+                self._refusal_told.clear()  # bounded: forgotten clients may be told again
+            self._refusal_told.add(client)
+            what = (
+                f"{msg.get_type()} with a bad signature"
+                if badly_signed
+                else f"unsigned {msg.get_type()}"
+            )
+            log.warning(
+                "refusing %s from MAVLink client %s: signing is on (counted in stats)",
+                what,
+                client.name,
+            )
+            self.text(MAV_SEVERITY_WARNING, f"Refused {what}: signing is on", client)
+        return False
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         return commands.addressed_to_us(

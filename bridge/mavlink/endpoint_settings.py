@@ -33,6 +33,11 @@ class EndpointSettings:
     request then slows that ground station's streams). ``clock_stream_max_hz`` caps what a
     ground station may ask of a clock-driven stream (HEARTBEAT, SYS_STATUS, ...); sample-driven
     streams are capped at the device's sample rate.
+
+    ``signing_key_file`` (empty: off) turns MAVLink 2 signing on with the key derived from the
+    passphrase in that file (``bridge.mavlink.signing``): every packet sent is signed, and
+    commands, parameter writes, calibration confirmations and stream requests are handled only
+    when signed with the same key; telemetry still flows to every ground station.
     """
 
     outputs: tuple[str, ...] = ("udpout:127.0.0.1:14550",)
@@ -52,6 +57,7 @@ class EndpointSettings:
     client_message_burst: int = 400
     accept_request_data_stream: bool = True
     clock_stream_max_hz: float = 50.0
+    signing_key_file: str = ""
 
     def __post_init__(self) -> None:
         if isinstance(self.outputs, str):

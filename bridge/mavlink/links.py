@@ -29,6 +29,7 @@ from bridge.mavlink.connection import (
 )
 from bridge.mavlink.endpoint_settings import EndpointSettings
 from bridge.mavlink.rate_limit import TokenBucket
+from bridge.mavlink.signing import SigningStats
 from bridge.mavlink.streams import StreamSchedule
 from bridge.mavlink.udp_transport import UdpSocket, new_mav
 
@@ -92,6 +93,8 @@ class EndpointStats:
     of ``EndpointSettings.outputs``) and its sums."""
 
     connections: tuple[ConnectionStats, ...]
+    signing: SigningStats | None = None
+    """What MAVLink 2 signing let in and refused; None while signing is off."""
 
     @property
     def clients(self) -> int:
@@ -236,6 +239,8 @@ class Link:
                 self._single = self._new_client(self.udp.destination, mav, now_s)
             return
         self.conn = open_connection(self.url, s.system_id, s.component_id)
+        # The bridge's own parser (signature checks included), robust as the UDP clients' are.
+        self.conn.mav = new_mav(self.conn, s.system_id, s.component_id)
         self._single = self._new_client(None, self.conn.mav, now_s)
 
     def close(self) -> None:

@@ -65,6 +65,22 @@ parameter writes, stream-rate requests, FTP, and a new signing key. Everything e
 PING, parameter reads) is answered for any ground station, signed or not."""
 
 
+@dataclass
+class SigningStats:
+    """What signing let in and kept out since the endpoint opened with signing on."""
+
+    signed: int = 0
+    """Messages needing a signature that came with a good one, and were handled."""
+    unsigned_refused: int = 0
+    """Messages needing a signature that came without one, refused."""
+    badly_signed_refused: int = 0
+    """Messages needing a signature whose signature was wrong, replayed or stale, refused."""
+
+    @property
+    def refused(self) -> int:
+        return self.unsigned_refused + self.badly_signed_refused
+
+
 class SigningKeyError(Exception):
     """The signing key file cannot be used; the message says why and how to fix it."""
 
@@ -204,3 +220,21 @@ def _parse_unsigned(mav: Any, msg_id: int) -> bool:
 def needs_signature(msg: Any) -> bool:
     """Whether ``msg`` (a parsed pymavlink message) may act only when signed."""
     return int(msg.get_msgId()) in REQUIRES_SIGNATURE
+
+
+def carries_signature(msg: Any) -> bool:
+    """Whether ``msg`` came with a signature block, good or not (``get_signed`` is True only
+    for a good one)."""
+    header = getattr(msg, "_header", None)
+    return bool(header is not None and header.incompat_flags & M.MAVLINK_IFLAG_SIGNED)
+
+
+def sign_connection(conn: Any, key: SigningKey, link_id: int = 0) -> None:
+    """Sign what a pymavlink connection (``mavutil.mavlink_connection``) sends with ``key``,
+    with the checks of ``SignedMavlink`` on what it receives; for the bridge's own clients
+    (``imu-bridge param``, ``calibrate``, ``heading``, ``tui``)."""
+    old = conn.mav
+    mav = SignedMavlink(conn, srcSystem=old.srcSystem, srcComponent=old.srcComponent)
+    mav.robust_parsing = old.robust_parsing
+    mav.enable_signing(key, link_id)
+    conn.mav = mav

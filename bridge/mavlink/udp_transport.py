@@ -131,10 +131,11 @@ def _open_failure(spec: ConnectionSpec, exc: OSError) -> EndpointError:
 
 
 def new_mav(writer: Any, system_id: int, component_id: int) -> Any:
-    """A pymavlink ``MAVLink`` object in the bridge's dialect, writing to ``writer``, that turns
-    undecodable input into BAD_DATA instead of raising."""
-    from pymavlink import mavutil
+    """A pymavlink ``MAVLink`` object in the bridge's dialect (``signing.SignedMavlink``, ready
+    for signing), writing to ``writer``, that turns undecodable input into BAD_DATA instead of
+    raising."""
+    from bridge.mavlink.signing import SignedMavlink
 
-    mav = mavutil.mavlink.MAVLink(writer, srcSystem=system_id, srcComponent=component_id)
+    mav = SignedMavlink(writer, srcSystem=system_id, srcComponent=component_id)
     mav.robust_parsing = True
     return mav

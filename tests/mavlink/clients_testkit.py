@@ -7,7 +7,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from mavlink_testkit import GCS_COMPONENT, GCS_SYSTEM, WAIT_S, free_udp_port, make_endpoint
+from mavlink_testkit import (
+    GCS_COMPONENT,
+    GCS_SYSTEM,
+    WAIT_S,
+    free_udp_port,
+    make_endpoint,
+    of_type,
+)
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.mavlink import MavlinkEndpoint
@@ -80,3 +87,18 @@ def heartbeat_packet(system: int = GCS_SYSTEM, component: int = GCS_COMPONENT) -
 
 def endpoint_with(port: int, **settings: Any) -> MavlinkEndpoint:
     return make_endpoint(f"udpin:127.0.0.1:{port}", **settings)
+
+
+def join(endpoint, station: Station) -> None:
+    """``station`` says HEARTBEAT and the endpoint takes it on as a client."""
+    before = endpoint.stats.clients
+    station.heartbeat()
+    poll_until(endpoint, lambda: endpoint.stats.clients == before + 1)
+
+
+def wait_kinds(station: Station, kind: str, count: int, timeout_s: float = WAIT_S) -> list:
+    deadline = time.monotonic() + timeout_s
+    while len(of_type(station.received, kind)) < count and time.monotonic() < deadline:
+        station.read()
+        time.sleep(0.001)
+    return of_type(station.received, kind)

@@ -6,6 +6,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+from clients_testkit import Station
 from mavlink_testkit import ManualClock, Peer, connect, make_endpoint
 
 from bridge.mavlink import MavlinkEndpoint
@@ -64,3 +65,18 @@ def station(linked, clock):
     endpoint, peer = linked
     endpoint.set_health(HEALTHY)
     return Station(endpoint, peer, clock)
+
+
+@pytest.fixture
+def stations() -> Iterator[Callable[..., Station]]:
+    """Make ground stations sending to a udpin port; all are closed at the end."""
+    made: list[Station] = []
+
+    def make(port: int, **kwargs: Any) -> Station:
+        station = Station(port, **kwargs)
+        made.append(station)
+        return station
+
+    yield make
+    for station in made:
+        station.close()

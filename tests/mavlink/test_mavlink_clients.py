@@ -6,51 +6,22 @@ from __future__ import annotations
 import logging
 import time
 
-import pytest
 from clients_testkit import (
     Station,
     heartbeat_packet,
+    join,
     listening,
     packet,
     poll_until,
     raw_socket,
+    wait_kinds,
 )
-from mavlink_testkit import WAIT_S, Peer, connect, free_udp_port, of_type, publish_run
+from mavlink_testkit import Peer, connect, of_type, publish_run
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.mavlink import EndpointSettings, MavlinkEndpoint
 from bridge.mavlink.commands import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, MAV_CMD_SET_MESSAGE_INTERVAL
 from bridge.mavlink.requests import ResetEstimator
 from bridge.mavlink.streams import MSG_ATTITUDE, MSG_HEARTBEAT
-
-
-@pytest.fixture
-def stations():
-    made: list[Station] = []
-
-    def make(port: int, **kwargs) -> Station:
-        station = Station(port, **kwargs)
-        made.append(station)
-        return station
-
-    yield make
-    for station in made:
-        station.close()
-
-
-def join(endpoint, station: Station) -> None:
-    """``station`` says HEARTBEAT and the endpoint takes it on as a client."""
-    before = endpoint.stats.clients
-    station.heartbeat()
-    poll_until(endpoint, lambda: endpoint.stats.clients == before + 1)
-
-
-def wait_kinds(station: Station, kind: str, count: int, timeout_s: float = WAIT_S) -> list:
-    deadline = time.monotonic() + timeout_s
-    while len(of_type(station.received, kind)) < count and time.monotonic() < deadline:
-        station.read()
-        time.sleep(0.001)
-    return of_type(station.received, kind)
 
 
 def settle(station: Station, quiet_s: float = 0.1) -> None:
@@ -279,35 +250,3 @@ def test_udpout_destination_not_listening_yet_is_not_an_error(endpoints, clock):
         assert stats.send_errors == stats.receive_errors == 0
     finally:
         later.close()
-
-
-class Signing(MavlinkEndpoint):
-    """An endpoint that sets up MAVLink 2 signing on every client it makes, as a signing
-    setting would: only signed packets then decode."""
-
-    KEY = bytes(range(32))
-
-    def _client_joined(self, client) -> None:
-        client.mav.signing.secret_key = self.KEY
-        client.mav.signing.sign_outgoing = True
-        client.mav.signing.link_id = 1
-
-
-def test_each_client_can_be_set_up_for_signing_before_its_first_packet(clock, stations):
-    port = free_udp_port()
-    endpoint = Signing(EndpointSettings(outputs=(f"udpin:127.0.0.1:{port}",)), clock=clock)
-    endpoint.open()
-    try:
-        unsigned = stations(port)
-        unsigned.heartbeat()
-        poll_until(endpoint, lambda: endpoint.stats.bad_packets >= 1)
-        assert endpoint.stats.clients == 0
-        signed = stations(port)
-        signed.conn.setup_signing(Signing.KEY, sign_outgoing=True)
-        join(endpoint, signed)
-        endpoint.tick()
-        (heartbeat,) = wait_kinds(signed, "HEARTBEAT", 1)
-        assert heartbeat.get_signed()
-        assert endpoint.stats.clients == 1
-    finally:
-        endpoint.close()
