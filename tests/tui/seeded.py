@@ -84,7 +84,7 @@ def bridge_messages(seconds: float = 10.0, seed: int = 3) -> Iterator[tuple[floa
             yield (
                 t,
                 m.MAVLink_sys_status_message(
-                    sensors, sensors, sensors, 120, 0, 0, 0, 0, 7, 0, 0, 0, 0
+                    sensors, sensors, sensors, 120, 0, 0, 0, 0, 7, 12, 1, 0, 3
                 ),
             )
             yield t, m.MAVLink_named_value_float_message(ms, b"MAG_HDG", math.radians(41.5))

@@ -208,6 +208,16 @@ class PeerVehicle:
     def named_int(self, name: str, value: int, time_boot_ms: int) -> None:
         self._conn.mav.named_value_int_send(time_boot_ms, name.encode("ascii"), value)
 
+    def sys_status(
+        self, errors_comm: int, drop_rate_comm: int, errors_count: tuple[int, int, int, int]
+    ) -> None:
+        """A SYS_STATUS with gyro, accel, mag and AHRS present and healthy and these link
+        counters (drop_rate_comm in 0.01 %)."""
+        sensors = 0x200007
+        self._conn.mav.sys_status_send(
+            sensors, sensors, sensors, 0, 0, -1, -1, drop_rate_comm, errors_comm, *errors_count
+        )
+
 
 async def wait_until(pilot: Any, condition: Callable[[], bool], timeout_s: float = WAIT_S) -> None:
     """Let the app run until ``condition()`` holds; fail with a clear message after timeout."""

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from textual.content import Content
 from textual.widgets import Static
 
+from tui.link_counters import LinkCounters
 from tui.mavlink_names import mav_state_name
 from tui.telemetry import LinkSnapshot
 from tui.widgets.format import (
@@ -54,8 +55,6 @@ HEALTH_SENSORS: tuple[tuple[str, int], ...] = (
 HIGHRES_MAG = 64 | 128 | 256
 HIGHRES_TEMPERATURE = 4096
 GAUSS_TO_UT = 100.0
-DROP_RATE_UNITS_PER_PERCENT = 100.0
-"""SYS_STATUS.drop_rate_comm is in 0.01 %."""
 
 
 class Readout(Static):
@@ -184,8 +183,8 @@ def link_lines(snapshot: LinkSnapshot) -> list[Line]:
 
 
 def health_lines(snapshot: LinkSnapshot) -> list[Line]:
-    """SYS_STATUS: each sensor present/healthy, the device link's frame errors (errors_comm)
-    and lost samples (drop_rate_comm, %), and the IMU message rate received (Hz). With the link
+    """SYS_STATUS: each sensor present/healthy, the link counters (``link_counter_lines``),
+    and the IMU message rate received (Hz). With the link
     lost, no sensor is shown as healthy: its health is unknown, the last report is struck
     through beside it."""
     status = snapshot.latest.get("SYS_STATUS")
@@ -207,15 +206,7 @@ def health_lines(snapshot: LinkSnapshot) -> list[Line]:
             )
         else:
             lines.append([name, "present  ", (word, STYLE_GOOD if healthy & bit else STYLE_BAD)])
-    drop_percent = status.drop_rate_comm / DROP_RATE_UNITS_PER_PERCENT
-    lines.append(
-        [
-            "device link  frame errors ",
-            (f"{status.errors_comm}", STYLE_BAD if status.errors_comm else ""),
-            "  lost samples ",
-            (f"{drop_percent:.2f} %", STYLE_BAD if status.drop_rate_comm else ""),
-        ]
-    )
+    lines.extend(link_counter_lines(LinkCounters.from_sys_status(status)))
     imu_hz = snapshot.rates_hz.get("HIGHRES_IMU")
     rate: Part = ("-", STYLE_DIM) if imu_hz is None else f"{imu_hz:.0f} Hz"
     lines.append(["IMU samples  ", rate, " received (HIGHRES_IMU)"])
@@ -225,6 +216,34 @@ def health_lines(snapshot: LinkSnapshot) -> list[Line]:
             for index, line in enumerate(lines)
         ]
     return lines
+
+
+def _count(value: int) -> Part:
+    return (f"{value}", STYLE_BAD if value else "")
+
+
+def link_counter_lines(counters: LinkCounters) -> list[Line]:
+    """The device link's frame errors and recent loss, its counts since the bridge started
+    (samples lost to gaps, interruptions, device restarts), and the MAVLink packets the bridge
+    rejected; a count above 0 in the warning colour."""
+    c = counters
+    return [
+        [
+            "device link  frame errors ",
+            _count(c.frames_corrupt),
+            "  lost samples ",
+            (f"{c.drop_rate_pct:.2f} %", STYLE_BAD if c.drop_rate_pct else ""),
+        ],
+        [
+            "  since start  lost ",
+            _count(c.samples_lost),
+            "  interruptions ",
+            _count(c.link_interruptions),
+            "  restarts ",
+            _count(c.device_restarts),
+        ],
+        ["MAVLink in   packets rejected ", _count(c.packets_rejected)],
+    ]
 
 
 def imu_lines(snapshot: LinkSnapshot) -> list[Line]:
