@@ -173,9 +173,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
-    if args.calibration is not None and not Path(args.calibration).expanduser().is_file():
-        print(f"imu-bridge: calibration file {args.calibration} not found", file=sys.stderr)
-        return EXIT_FAILURE
     try:
         store = SettingsStore.open(args.config, args.calibration)
     except (ConfigError, CalibrationFileError) as exc:
