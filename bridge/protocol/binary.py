@@ -85,9 +85,12 @@ class PacketError(ValueError):
     "crc", "type" (unknown packet type) or "value" (a field outside its domain).
     """
 
-    def __init__(self, kind: str, message: str) -> None:
+    def __init__(self, kind: str, message: str, seq: int | None = None) -> None:
         super().__init__(message)
         self.kind = kind
+        self.seq = seq
+        """The packet's sequence number when its CRC was good (the error is in the content,
+        the number is real: loss accounting must see it), else None."""
 
 
 def type_name(packet_type: int) -> str:
@@ -233,8 +236,20 @@ def decode_packet_with_seq(
     got_crc = packet[body_len] | (packet[body_len + 1] << 8)
     if expected_crc != got_crc:
         raise PacketError("crc", f"bad CRC: expected 0x{expected_crc:04X} got 0x{got_crc:04X}")
-    packet_type = packet[0]
     seq = packet[1] | (packet[2] << 8)
+    try:
+        return seq, _decode_checked(packet, seq, arrival_s)
+    except PacketError as exc:
+        exc.seq = seq
+        raise
+
+
+def _decode_checked(
+    packet: bytes, seq: int, arrival_s: float
+) -> RawSample | DeviceInfo | DeviceText | HostCommand:
+    """The record of a packet whose length and CRC are good."""
+    packet_type = packet[0]
+    body_len = len(packet) - CRC_LEN
     payload_len = body_len - HEADER_LEN
 
     if packet_type == TYPE_SAMPLE:
@@ -244,7 +259,7 @@ def decode_packet_with_seq(
         sample = RawSample(
             (ax, ay, az), (gx, gy, gz), (mx, my, mz), temp, status, t, seq, arrival_s
         )
-        return seq, sample
+        return sample
 
     if packet_type == TYPE_INFO:
         if payload_len != INFO_PAYLOAD_LEN:
@@ -283,7 +298,7 @@ def decode_packet_with_seq(
             flags=flags,
             arrival_s=arrival_s,
         )
-        return seq, info
+        return info
 
     if packet_type == TYPE_TEXT:
         if not 1 <= payload_len <= 1 + MAX_TEXT_LEN:
@@ -292,7 +307,7 @@ def decode_packet_with_seq(
         if severity > MAV_SEVERITY_MAX:
             raise PacketError("value", f"TEXT severity {severity} outside MAV_SEVERITY 0..7")
         text = packet[HEADER_LEN + 1 : body_len].decode("utf-8", errors="replace")
-        return seq, DeviceText(severity, text, arrival_s)
+        return DeviceText(severity, text, arrival_s)
 
     expected_len = _FIXED_PAYLOAD_LEN.get(packet_type)
     if expected_len is None:
@@ -314,7 +329,7 @@ def decode_packet_with_seq(
         command = HostCommand(kind, text_format=value == 1, seq=seq)
     else:
         command = HostCommand(kind, seq=seq)
-    return seq, command
+    return command
 
 
 def decode_packet(

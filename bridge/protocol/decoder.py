@@ -270,6 +270,12 @@ class FrameDecoder:
         stats.bytes_delivered += nbytes
         out.append(frame)
 
+    def _note_number(self, seq: int) -> None:
+        """A rejected packet with a good CRC still used up its number: account it (as a packet
+        without time), so it is counted corrupt and not also lost."""
+        if self._seq.observe(seq, None).restart:
+            self._stats.device_restarts += 1
+
     def _accept_text(self, frame: Frame, nbytes: int, out: list[Frame]) -> None:
         stats = self._stats
         stats.frames_ok += 1
@@ -303,6 +309,8 @@ class FrameDecoder:
                 continue
             except PacketError as exc:
                 self._corrupt(_PACKET_REASONS[exc.kind], n + 1, f"binary frame of {n} bytes: {exc}")
+                if exc.seq is not None:
+                    self._note_number(exc.seq)
                 continue
             self._accept_binary(seq, frame, n + 1, out)
         if self._discarding:

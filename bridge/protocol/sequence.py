@@ -9,8 +9,11 @@ samples. The firmware's ``time_us`` can: lost samples take sample periods of fir
 Rule, for each CRC-valid packet after the first of a connection (``step = (seq - last) mod
 65536``):
 
-1. **Restart** (section 1.5, unchanged): ``step == 0``, ``step > 32768``, an INFO with seq 0 that
-   does not follow 65535, or a SAMPLE whose ``time_us`` is behind the previous SAMPLE's. No loss.
+1. **Restart** (section 1.5): ``step == 0``, ``step > 32768``, an INFO with seq 0 that does not
+   follow 65535, or a SAMPLE whose ``time_us`` is behind the previous SAMPLE's. No loss. One
+   exception: a SAMPLE numbered backwards (or repeated) whose firmware time moved forward by
+   no more than ``slack_packets + 1`` sample periods is a **sequence glitch**, not a restart:
+   no reboot (bootloader 0.5..2 s, micros back to 0) is that quick, so the number is wrong.
 2. INFO and TEXT carry no time, so their ``step - 1`` is held as *unverified* loss and checked
    together with the next SAMPLE's gap.
 3. At a SAMPLE, ``lost = unverified + step - 1`` must fit in the firmware time since the previous
@@ -101,6 +104,11 @@ class SequenceTracker:
         """The SAMPLE rate the device reported (a valid INFO), Hz."""
         self._rate_hz = rate_hz
 
+    def _few_periods_us(self) -> float:
+        """``slack_packets + 1`` sample periods, at the last INFO's rate (else the fastest)."""
+        rate = self._rate_hz or self._settings.max_rate_hz
+        return (self._settings.slack_packets + 1) * 1e6 / rate
+
     def observe(self, seq: int, time_us: int | None, boot_info: bool = False) -> SequenceStep:
         """Account one CRC-valid packet: ``time_us`` for a SAMPLE (None for other packets);
         ``boot_info`` when it is an INFO (an INFO with seq 0 may be the boot packet)."""
@@ -110,12 +118,20 @@ class SequenceTracker:
             self._last_time_us = time_us
             return _PLAIN
         step = (seq - last) & _SEQ_MASK
-        restart = step == 0 or step > _SEQ_HALF or (boot_info and seq == 0 and step != 1)
+        backwards = step == 0 or step > _SEQ_HALF
+        boot = boot_info and seq == 0 and step != 1
+        restart = backwards or boot
         last_time = self._last_time_us
         dt_us: int | None = None
-        if not restart and time_us is not None and last_time is not None:
+        if not boot and time_us is not None and last_time is not None:
             dt_us = (time_us - last_time) & _TIME_MASK
-            restart = dt_us > _TIME_HALF
+            if dt_us > _TIME_HALF:
+                restart = True
+            elif backwards and 0 < dt_us <= self._few_periods_us():
+                # The clock ran on by a sample period or so: no reboot is that quick.
+                self._last_time_us = time_us
+                self._unverified = 0
+                return SequenceStep(glitch=True)
         if restart:
             self._last_time_us = time_us
             self._unverified = 0
