@@ -2,10 +2,10 @@
 
 A stream is built from valid frames, then damaged by corruption operations (random bytes, bit
 flips, truncations, splices, duplicated pieces). Every byte carries its origin: the index of
-the valid frame and the byte within it, or ``None`` for a byte the fuzzer made or changed. The
-reference model (``intact_frames``) reads only the origins, never the decoder: a frame is intact
-where all its bytes appear in order, untouched, right after a delimiter (or at the start of the
-stream), including its own delimiter at the end.
+the valid frame and the byte within it, or ``None`` for a byte the fuzzer inserted. The
+reference model (``intact_frames``) reads only the stream and the origins, never the decoder: a
+frame is intact where its own delimiter survives, preceded by exactly its wire bytes, right after
+a delimiter (or at the start of the stream).
 """
 
 from __future__ import annotations
@@ -134,8 +134,7 @@ def _apply(s: TaggedStream, op: Op) -> None:
         return
     elif op.kind == "flip":
         at = min(at, n - 1)
-        s.data[at] ^= 1 << op.bit
-        s.origins[at] = None
+        s.data[at] ^= 1 << op.bit  # the origin stays: a second flip of the bit restores it
     elif op.kind == "truncate":
         del s.data[at : at + op.size]
         del s.origins[at : at + op.size]
@@ -150,21 +149,27 @@ def _apply(s: TaggedStream, op: Op) -> None:
 
 
 def intact_frames(stream: TaggedStream, frames: Sequence[ValidFrame], delim: int) -> list[int]:
-    """Indices (into ``frames``) of the frames that survive intact, in stream order: all the
-    frame's bytes in place with their own origins, after a delimiter or the stream start."""
+    """Indices (into ``frames``) of the frames that survive intact, in stream order.
+
+    A frame survives where its own delimiter is still in the stream (the byte's origin is that
+    frame's last byte), the bytes before it are exactly the frame's wire bytes, and a delimiter
+    (or the start of the stream) comes right before them. Values decide, not origins, for the
+    rest: a splice that joins two frames where their bytes agree leaves a frame intact.
+    """
     found = []
     data, origins = stream.data, stream.origins
-    i = 0
-    while i < len(data):
-        origin = origins[i]
-        if origin is not None and origin[1] == 0 and (i == 0 or data[i - 1] == delim):
-            index = origin[0]
-            size = len(frames[index].wire)
-            if origins[i : i + size] == [(index, k) for k in range(size)]:
-                found.append(index)
-                i += size
-                continue
-        i += 1
+    for j, origin in enumerate(origins):
+        if origin is None or data[j] != delim:
+            continue
+        index, k = origin
+        wire = frames[index].wire
+        if k != len(wire) - 1:
+            continue
+        start = j + 1 - len(wire)
+        if start < 0 or data[start : j + 1] != wire:
+            continue
+        if start == 0 or data[start - 1] == delim:
+            found.append(index)
     return found
 
 
