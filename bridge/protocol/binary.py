@@ -196,7 +196,10 @@ def _length_error(packet_type: int, expected: str, got: int) -> PacketError:
 
 def _check_info(version: int, gyro_fs: int, accel_fs: int, dlpf: int, rate_hz: int) -> None:
     """Reject an INFO whose fields cannot describe a working device (a good CRC over bad
-    content): the units stage would scale samples with ranges or a rate that do not exist."""
+    content): the units stage would scale samples with ranges or a rate that do not exist.
+
+    Firmware version, WHO_AM_I, WIA, ASA, magnetometer mode and flags are reported as the
+    device read them (clones answer other WHO_AM_I values) and are not judged here."""
     if version == 0:
         raise PacketError("value", "INFO protocol_version 0: expected 1 or later")
     if gyro_fs > FS_CODE_MAX or accel_fs > FS_CODE_MAX:

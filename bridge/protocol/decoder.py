@@ -229,9 +229,8 @@ class FrameDecoder:
     def _accept_binary(self, seq: int, frame: Frame, nbytes: int, out: list[Frame]) -> None:
         """Account a CRC-valid packet's number and time; deliver it unless it is unusable."""
         stats = self._stats
-        kind = type(frame)
         time_us = frame.time_us if isinstance(frame, RawSample) else None
-        step = self._seq.observe(seq, time_us, boot_info=kind is DeviceInfo)
+        step = self._seq.observe(seq, time_us, boot_info=isinstance(frame, DeviceInfo))
         if step.frozen:
             self._corrupt(
                 "range",
@@ -254,8 +253,7 @@ class FrameDecoder:
                 f"SAMPLE seq {seq}: firmware time jumped to {time_us} us, far beyond the "
                 "sequence numbers"
             )
-        if kind is DeviceInfo:
-            assert isinstance(frame, DeviceInfo)
+        if isinstance(frame, DeviceInfo):
             self._seq.set_rate(frame.rate_hz)
             if frame.protocol_version > PROTOCOL_VERSION:
                 stats.last_warning = (

@@ -103,7 +103,7 @@ def test_text_intact_lines_come_out_in_order(
     ops=ops_strategy,
     sizes=sizes_strategy,
 )
-def test_auto_detection_delivers_only_intact_binary_frames(
+def test_auto_detection_delivers_a_suffix_of_the_intact_frames(
     seed: int, count: int, binary: bool, ops: list[Op], sizes: list[int]
 ) -> None:
     rng = random.Random(seed)
