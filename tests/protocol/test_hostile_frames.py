@@ -259,3 +259,28 @@ def test_checksum_valid_hostile_packets_never_deliver_unusable_content(
         check_counters(decoder)
     assert all(usable(r) for r in out), [r for r in out if not usable(r)]
     assert decoder.stats.frames_ok + decoder.stats.frames_corrupt == len(packets)
+
+
+@settings(derandomize=True, max_examples=100, deadline=None, database=None)
+@given(
+    # From the second SAMPLE on: the first one has no earlier firmware time to be checked with.
+    hostile=st.lists(st.tuples(st.integers(2, 400), st.integers(0, 0xFFFF)), max_size=30),
+    rate_hz=st.sampled_from([10, 200, 1000]),
+)
+def test_random_numbers_among_good_ones_never_count_as_many_losses(
+    hostile: list[tuple[int, int]], rate_hz: int
+) -> None:
+    period_us = 1_000_000 // rate_hz
+    numbers = dict(hostile)  # position -> the number sent instead of the right one
+    stream = wire(0x02, 0, info_payload(rate_hz=rate_hz))
+    for s in range(1, 401):
+        stream += sample_wire(numbers.get(s, s), 7_000_000 + period_us * s)
+    out, decoder = decode(stream)
+    st_ = decoder.stats
+    assert len(out) == 401
+    assert st_.device_restarts == 0
+    # Nothing was lost: every confirmed loss fits in the slack the rule allows per glitch.
+    slack = DEFAULT_SEQUENCE_SETTINGS.slack_packets + 2
+    assert st_.samples_lost <= 2 * len(numbers) * slack
+    if not numbers:
+        assert (st_.samples_lost, st_.sequence_glitches) == (0, 0)
