@@ -229,9 +229,8 @@ class FrameDecoder:
     def _accept_binary(self, seq: int, frame: Frame, nbytes: int, out: list[Frame]) -> None:
         """Account a CRC-valid packet's number and time; deliver it unless it is unusable."""
         stats = self._stats
-        kind = type(frame)
         time_us = frame.time_us if isinstance(frame, RawSample) else None
-        step = self._seq.observe(seq, time_us, boot_info=kind is DeviceInfo)
+        step = self._seq.observe(seq, time_us, boot_info=isinstance(frame, DeviceInfo))
         if step.frozen:
             self._corrupt(
                 "range",
@@ -254,8 +253,7 @@ class FrameDecoder:
                 f"SAMPLE seq {seq}: firmware time jumped to {time_us} us, far beyond the "
                 "sequence numbers"
             )
-        if kind is DeviceInfo:
-            assert isinstance(frame, DeviceInfo)
+        if isinstance(frame, DeviceInfo):
             self._seq.set_rate(frame.rate_hz)
             if frame.protocol_version > PROTOCOL_VERSION:
                 stats.last_warning = (
@@ -269,6 +267,12 @@ class FrameDecoder:
         stats.frames_ok += 1
         stats.bytes_delivered += nbytes
         out.append(frame)
+
+    def _note_number(self, seq: int) -> None:
+        """A rejected packet with a good CRC still used up its number: account it (as a packet
+        without time), so it is counted corrupt and not also lost."""
+        if self._seq.observe(seq, None).restart:
+            self._stats.device_restarts += 1
 
     def _accept_text(self, frame: Frame, nbytes: int, out: list[Frame]) -> None:
         stats = self._stats
@@ -303,6 +307,8 @@ class FrameDecoder:
                 continue
             except PacketError as exc:
                 self._corrupt(_PACKET_REASONS[exc.kind], n + 1, f"binary frame of {n} bytes: {exc}")
+                if exc.seq is not None:
+                    self._note_number(exc.seq)
                 continue
             self._accept_binary(seq, frame, n + 1, out)
         if self._discarding:
