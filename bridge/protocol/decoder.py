@@ -104,14 +104,16 @@ class DecoderStats:
     """Text lines that are not ``ax ay az;gx gy gz;mx my mz`` of decimal integers."""
     corrupt_range: int = 0
     """Frames that decode but whose content is unusable: text values outside int16, INFO with
-    impossible version, range codes or rate, TEXT severity above 7, SAMPLE whose firmware
-    clock did not advance."""
+    impossible version, range codes or rate, TEXT severity above 7."""
     corrupt_unknown_type: int = 0
     """Binary packets with a good CRC and a packet type this bridge does not know."""
     sequence_glitches: int = 0
     """Sequence jumps the firmware clock does not support (not counted as lost samples)."""
     time_jumps: int = 0
     """SAMPLEs whose firmware time leapt far beyond what their sequence numbers allow."""
+    clock_frozen: int = 0
+    """SAMPLEs whose firmware time did not advance since the previous one (delivered: their
+    counts are fine, and the time base stamps them by arrival)."""
     last_warning: str = ""
     """The most recent oddity that did not reject a frame (a glitch, a time jump, an INFO of a
     protocol version this bridge does not know)."""
@@ -232,13 +234,13 @@ class FrameDecoder:
         time_us = frame.time_us if isinstance(frame, RawSample) else None
         step = self._seq.observe(seq, time_us, boot_info=isinstance(frame, DeviceInfo))
         if step.frozen:
-            self._corrupt(
-                "range",
-                nbytes,
+            # The counts are fine; only the time is not. Delivered, so that the time base
+            # downstream stamps it by arrival and the bridge reports the frozen clock.
+            stats.clock_frozen += 1
+            stats.last_warning = (
                 f"SAMPLE seq {seq}: firmware time {time_us} us did not advance since the "
-                "previous SAMPLE (frozen clock)",
+                "previous SAMPLE (frozen clock)"
             )
-            return
         if step.restart:
             stats.device_restarts += 1
         elif step.glitch:

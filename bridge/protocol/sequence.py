@@ -22,8 +22,8 @@ Rule, for each CRC-valid packet after the first of a connection (``step = (seq -
    (the first SAMPLE, or after a restart on an INFO) at most ``slack_packets`` can be confirmed.
    A gap that does not fit is a **sequence glitch**: counted, no loss counted, the sample kept.
 4. A SAMPLE whose ``time_us`` equals the previous SAMPLE's, with a new number, has a **frozen
-   clock**: the sample is unusable (no time step to integrate) and is rejected; its number is
-   used, its gap stays unverified for the next SAMPLE.
+   clock**: counted, the sample kept (its counts are fine; the time base downstream stamps it
+   by arrival and reports the clock); its gap stays unverified for the next SAMPLE.
 5. A SAMPLE whose time step is far longer than its numbers allow (more than
    ``time_jump_factor * (lost + 1) + slack_packets`` periods at the last INFO's rate, or at the
    slowest rate, 3 Hz, before any INFO) is a **time jump**: counted, the sample kept (its

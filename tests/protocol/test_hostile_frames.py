@@ -142,15 +142,15 @@ def test_text_lines_with_non_finite_or_out_of_range_values(line: bytes, reason: 
 # -- firmware time and sequence numbers ------------------------------------------------------
 
 
-def test_frozen_firmware_clock_rejects_those_samples() -> None:
+def test_frozen_firmware_clock_is_counted_and_its_samples_kept() -> None:
     times = [PERIOD_US * s for s in range(1, 21)]
     for s in range(10, 15):
         times[s - 1] = times[8]  # the clock stops at sample 9 for five samples
     out, decoder = decode(b"".join(sample_wire(s, times[s - 1]) for s in range(1, 21)))
-    assert [r.seq for r in out if isinstance(r, RawSample)] == [*range(1, 10), *range(15, 21)]
+    assert [r.seq for r in out if isinstance(r, RawSample)] == list(range(1, 21))
     st_ = decoder.stats
-    assert (st_.corrupt_range, st_.frames_corrupt) == (5, 5)
-    assert "did not advance" in st_.last_error
+    assert (st_.clock_frozen, st_.frames_corrupt) == (5, 0)
+    assert "did not advance" in st_.last_warning
     assert (st_.samples_lost, st_.device_restarts, st_.sequence_glitches) == (0, 0, 0)
 
 
