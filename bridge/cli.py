@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     heading.add_argument(
         "--timeout", type=checks.positive_seconds, default=5.0, help="seconds to wait"
     )
+    checks.add_signing_key(heading, "sign what is sent to a bridge that has signing on")
 
     add_tui_parser(sub, HEADING_EPILOG.replace("imu-bridge heading", "imu-bridge tui"))
     firmware = sub.add_parser(
@@ -150,9 +151,12 @@ def _check_sim_bridge(parser: argparse.ArgumentParser, args: argparse.Namespace)
 def cmd_heading(args: argparse.Namespace) -> int:
     from bridge.mavlink.client import request_mag_heading
     from bridge.mavlink.endpoint import EndpointError
+    from bridge.mavlink.signing import load_key
 
     try:
-        heading = request_mag_heading(args.connect, timeout_s=args.timeout)
+        heading = request_mag_heading(
+            args.connect, timeout_s=args.timeout, signing_key=load_key(args.signing_key)
+        )
     except (TimeoutError, EndpointError) as exc:
         print(f"imu-bridge: {exc}", file=sys.stderr)
         return EXIT_FAILURE

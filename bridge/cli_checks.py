@@ -290,3 +290,32 @@ def recorded_data_file(text: str) -> str:
             f"must be a BROAD trial (.npz) or a sensor CSV (.csv), got {shown(text)}"
         )
     return text
+
+
+def signing_key_file(text: str) -> str:
+    """A MAVLink signing key file the bridge can use (``bridge.mavlink.signing``): checked
+    now, so a key others can read or an unusable passphrase stops the command at once."""
+    from bridge.mavlink.signing import SigningKeyError, load_signing_key
+
+    try:
+        load_signing_key(Path(text).expanduser())
+    except SigningKeyError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return str(Path(text).expanduser())
+
+
+SIGNING_KEY_HELP = (
+    "MAVLink 2 signing: a private file (chmod 600) holding a passphrase; the key is its "
+    "SHA-256, as MAVProxy's 'signing key PASSPHRASE' derives it"
+)
+
+
+def add_signing_key(parser: argparse.ArgumentParser | argparse._ArgumentGroup, what: str) -> None:
+    """The ``--signing-key FILE`` flag, ``what`` saying what signing does for this command."""
+    parser.add_argument(
+        "--signing-key",
+        type=signing_key_file,
+        default=None,
+        metavar="FILE",
+        help=f"{SIGNING_KEY_HELP}; {what}",
+    )

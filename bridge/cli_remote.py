@@ -61,6 +61,7 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         metavar="URL",
         help="the bridge",
     )
+    checks.add_signing_key(cal, "sign what is sent to a bridge that has signing on")
     cal.add_argument(
         "--turns",
         type=checks.int_in(1, max_turns),
@@ -105,6 +106,7 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         metavar="URL",
         help="the bridge",
     )
+    checks.add_signing_key(par, "sign what is sent to a bridge that has signing on")
     par.add_argument(
         "--timeout", type=checks.positive_seconds, default=10.0, help="seconds to wait (10)"
     )
@@ -113,6 +115,7 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
 def cmd_remote(args: argparse.Namespace) -> int:
     from bridge.mavlink.connection import EndpointError
     from bridge.mavlink.ground_station import open_station
+    from bridge.mavlink.signing import load_key
 
     if args.command == "calibrate" and getattr(args, "capture", None):
         from bridge.cli_offline import cmd_calibrate_capture
@@ -130,7 +133,8 @@ def cmd_remote(args: argparse.Namespace) -> int:
         return 2
     try:
         timeout = min(args.timeout, 30.0) if args.command == "calibrate" else args.timeout
-        with open_station(args.connect, timeout, on_text=_print_text) as station:
+        key = load_key(args.signing_key)
+        with open_station(args.connect, timeout, _print_text, key) as station:
             if args.command == "param":
                 return _param(station, args)
             return _calibrate(station, args)

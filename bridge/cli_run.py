@@ -200,6 +200,11 @@ def add_run_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         help="MAVLink component id (1; QGroundControl only shows component 1 as a vehicle; "
         "use 200, MAV_COMP_ID_IMU, beside an autopilot)",
     )
+    checks.add_signing_key(
+        out,
+        "every packet sent is signed, and commands, parameter writes and calibrations are "
+        "taken only when signed with it (default: the config's [endpoint] signing_key_file)",
+    )
     est = run.add_argument_group("estimation and files")
     est.add_argument(
         "--estimator", default=None, choices=estimator_names(), help="fusion algorithm (ekf)"
@@ -334,6 +339,7 @@ def _settings(
             "endpoint.outputs": outputs or None,
             "endpoint.system_id": args.system_id,
             "endpoint.component_id": args.component_id,
+            "endpoint.signing_key_file": args.signing_key,
         },
     )
 

@@ -40,6 +40,9 @@ def add_tui_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser], epi
         help=f"where to reach the bridge (default {DEFAULT_TUI_URL}: listen where a bridge "
         "sends by default)",
     )
+    checks.add_signing_key(
+        tui, "sign what the TUI sends (calibrations, parameters); with --sim, the bridge's key"
+    )
     tui.add_argument(
         "--sim",
         action="store_true",
@@ -76,6 +79,7 @@ def bridge_command(connect: str, extra: list[str]) -> list[str]:
 
 def cmd_tui(args: argparse.Namespace) -> int:
     from bridge.mavlink.endpoint import EndpointError
+    from bridge.mavlink.signing import load_key
     from tui.app import run_monitor
 
     bridge: subprocess.Popen[bytes] | None = None
@@ -83,7 +87,10 @@ def cmd_tui(args: argparse.Namespace) -> int:
     try:
         if args.sim:
             try:
-                command = bridge_command(args.connect, list(args.sim_arg))
+                extra = list(args.sim_arg)
+                if args.signing_key:
+                    extra += ["--signing-key", args.signing_key]
+                command = bridge_command(args.connect, extra)
             except ValueError as exc:
                 print(f"imu-bridge: {exc}", file=sys.stderr)
                 return EXIT_FAILURE
@@ -93,7 +100,7 @@ def cmd_tui(args: argparse.Namespace) -> int:
             log_path = Path(log.name)
             bridge = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
             log.close()
-        run_monitor(args.connect)
+        run_monitor(args.connect, load_key(args.signing_key))
     except EndpointError as exc:
         print(f"imu-bridge: {exc}", file=sys.stderr)
         return EXIT_FAILURE

@@ -62,6 +62,9 @@ BAD_VALUES: list[tuple[str, list[str], str, str]] = [
     ("run", ["--sim", "--config", "{tmp}/missing.toml"], "--config", "not found"),
     ("run", ["--sim", "--calibration", "{tmp}/no/such/folder/c.toml"], "--calibration", "folder"),
     ("run", ["--sim", "--duration", "-3"], "--duration", "seconds > 0, got -3"),
+    ("run", ["--sim", "--signing-key", "{tmp}/none.key"], "--signing-key", "does not exist"),
+    ("run", ["--sim", "--signing-key", "{tmp}/open.key"], "--signing-key", "chmod 600"),
+    ("run", ["--sim", "--signing-key", "{tmp}"], "--signing-key", "not a regular file"),
     ("run", ["--sim", "--duration", "inf"], "--duration", "got inf"),
     # replay
     ("replay", ["{tmp}/missing.capture", "--csv", "{tmp}/x.csv"], "CAPTURE", "not found"),
@@ -92,6 +95,7 @@ BAD_VALUES: list[tuple[str, list[str], str, str]] = [
     ("calibrate", ["gyro-scale", "--turns", "11"], "--turns", "1..10, got 11"),
     ("calibrate", ["gyro", "--hold", "-1"], "--hold", "seconds >= 0, got -1"),
     ("calibrate", ["gyro", "--timeout", "0"], "--timeout", "seconds > 0, got 0"),
+    ("calibrate", ["gyro", "--signing-key", "{tmp}/none.key"], "--signing-key", "not exist"),
     ("calibrate", ["gyro", "--capture", "{tmp}/missing.cap"], "--capture", "not found"),
     ("calibrate", ["gyro", "--capture", "{file}", "--save", "{tmp}"], "--save", "a folder"),
     ("calibrate", ["gyro", "--capture", "{file}", "--start", "nan"], "--start", "got nan"),
@@ -103,11 +107,14 @@ BAD_VALUES: list[tuple[str, list[str], str, str]] = [
     ("param", ["set", "AHRS_ORIENTATION", "six"], "value", "got six"),
     ("param", ["list", "--connect", "tcp:localhost"], "--connect", "HOST:PORT"),
     ("param", ["list", "--timeout", "-1"], "--timeout", "seconds > 0"),
+    ("param", ["list", "--signing-key", "{tmp}/open.key"], "--signing-key", "chmod 600"),
     # heading
     ("heading", ["--connect", "udpin:127.0.0.1:port"], "--connect", "not a number"),
     ("heading", ["--timeout", "0"], "--timeout", "seconds > 0, got 0"),
+    ("heading", ["--signing-key", "{tmp}/open.key"], "--signing-key", "chmod 600"),
     # tui
     ("tui", ["--connect", "14550"], "--connect", "'14550'"),
+    ("tui", ["--signing-key", "{tmp}/none.key"], "--signing-key", "does not exist"),
     ("tui", ["--sim", "--connect", "udpout:127.0.0.1:14550"], "--sim", "udpin:HOST:PORT"),
     ("tui", ["--sim", "--sim-arg=--sim-rate", "--sim-arg=0"], "--sim-rate", "got 0"),
     # firmware
@@ -121,6 +128,8 @@ def _argv(command: str, rest: list[str], tmp: Path) -> list[str]:
     file.write_text("not a capture, not a CSV")
     (tmp / "file.txt").write_text("x")
     (tmp / "t.npz").write_bytes(b"")
+    (tmp / "open.key").write_text("a-long-enough-passphrase\n")
+    (tmp / "open.key").chmod(0o644)  # readable by others: refused
     filled = [a.replace("{tmp}", str(tmp)).replace("{file}", str(file)) for a in rest]
     return filled if command == "imu-bridge" else [command, *filled]
 

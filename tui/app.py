@@ -14,6 +14,7 @@ from textual.app import App
 from textual.binding import Binding, BindingType
 
 from bridge.mavlink.connection import EndpointError
+from bridge.mavlink.signing import SigningKey
 from tui.client import MavlinkClient
 from tui.mavlink_names import SEVERITY_ERROR
 from tui.screens.help import HelpScreen
@@ -84,11 +85,11 @@ class MonitorApp(App[None]):
             self.client.close()
 
 
-def run_monitor(url: str = DEFAULT_URL) -> None:
+def run_monitor(url: str = DEFAULT_URL, signing_key: SigningKey | None = None) -> None:
     """Run the live monitor on ``url`` until the user presses q.
 
     The connection is opened before the terminal switches to full screen, so a bad connection
     string or a busy port raises ``bridge.mavlink.EndpointError`` with a readable message.
     """
-    with MavlinkClient(url) as client:
+    with MavlinkClient(url, signing_key=signing_key) as client:
         MonitorApp(url, client).run()

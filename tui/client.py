@@ -22,6 +22,7 @@ from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
 from bridge.mavlink.connection import open_connection
+from bridge.mavlink.signing import SigningKey, sign_connection
 from tui.commands import (
     MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
     MAV_RESULT_ACCEPTED,
@@ -92,7 +93,10 @@ class MavlinkClient:
         settings: ClientSettings = DEFAULT_CLIENT_SETTINGS,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
+        signing_key: SigningKey | None = None,
     ):
+        self._signing_key = signing_key
+        """Signs what the TUI sends, for a bridge with MAVLink 2 signing on."""
         self._url = url
         self._settings = settings
         self._clock = clock
@@ -136,6 +140,8 @@ class MavlinkClient:
         self._conn = open_connection(
             self._url, self._settings.system_id, self._settings.component_id
         )
+        if self._signing_key is not None:
+            sign_connection(self._conn, self._signing_key)
         self._stop.clear()
         with self._lock:
             self._telemetry.heartbeat.started(self._clock())

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.mavlink import commands, status_messages
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
+from bridge.mavlink.signing import SigningKey, sign_connection
 
 CLIENT_SYSTEM_ID = 255
 """Ground-station system id, as MAVProxy and QGroundControl use."""
@@ -28,13 +29,19 @@ REQUEST_RETRY_S = 0.5
 """Resend REQUEST_MESSAGE this often until a heading arrives (UDP may drop it)."""
 
 
-def request_mag_heading(url: str = "udpin:127.0.0.1:14550", timeout_s: float = 5.0) -> float:
+def request_mag_heading(
+    url: str = "udpin:127.0.0.1:14550",
+    timeout_s: float = 5.0,
+    signing_key: SigningKey | None = None,
+) -> float:
     """The bridge's latest tilt-compensated magnetic heading, in radians.
 
     Raises ``TimeoutError`` when no bridge heartbeat or no heading arrives within ``timeout_s``,
     ``EndpointError`` when the connection cannot be opened or the bridge has no magnetometer.
     """
     conn = open_connection(url, CLIENT_SYSTEM_ID, CLIENT_COMPONENT_ID)
+    if signing_key is not None:
+        sign_connection(conn, signing_key)
     try:
         return _HeadingRequest(conn, url, timeout_s).run()
     finally:

@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.mavlink.client import CLIENT_COMPONENT_ID, CLIENT_SYSTEM_ID
 from bridge.mavlink.connection import EndpointError, open_connection, read_pending
+from bridge.mavlink.signing import SigningKey, sign_connection
 from bridge.mavlink.status_messages import STATUSTEXT_CHUNK_BYTES
 
 MAV_TYPE_GCS = mavlink2.MAV_TYPE_GCS
@@ -47,11 +48,16 @@ class GroundStation:
         url: str = "udpin:127.0.0.1:14550",
         timeout_s: float = 10.0,
         on_text: Callable[[int, str], None] | None = None,
+        signing_key: SigningKey | None = None,
     ) -> None:
+        """``signing_key`` signs what is sent (a bridge with signing on takes commands and
+        parameter writes only when signed)."""
         self.url = url
         self.timeout_s = timeout_s
         self._on_text = on_text
         self._conn: Any = open_connection(url, CLIENT_SYSTEM_ID, CLIENT_COMPONENT_ID)
+        if signing_key is not None:
+            sign_connection(self._conn, signing_key)
         self.bridge: tuple[int, int] | None = None
         self.conversation = Conversation()
         self._handler: Callable[[Any], None] | None = None
@@ -285,9 +291,14 @@ def _param_name(raw: Any) -> str:
     return text.rstrip("\x00")
 
 
-def open_station(url: str, timeout_s: float, on_text: Callable[[int, str], None] | None = None):
+def open_station(
+    url: str,
+    timeout_s: float,
+    on_text: Callable[[int, str], None] | None = None,
+    signing_key: SigningKey | None = None,
+) -> GroundStation:
     """A connected ``GroundStation``; EndpointError or TimeoutError with the reason."""
-    station = GroundStation(url, timeout_s, on_text)
+    station = GroundStation(url, timeout_s, on_text, signing_key)
     try:
         station.connect()
     except (TimeoutError, EndpointError):

@@ -159,6 +159,11 @@ def load_signing_key(path: str | Path) -> SigningKey:
     return SigningKey(key_from_passphrase(passphrase_bytes.decode("ascii")), name)
 
 
+def load_key(path: str | Path | None) -> SigningKey | None:
+    """``load_signing_key(path)``, or None (signing off) when no path is given."""
+    return None if not path else load_signing_key(path)
+
+
 def now_timestamp_10us(wall_s: float | None = None) -> int:
     """The signing timestamp for ``wall_s`` (UNIX seconds; now if None): 10 us since 2015."""
     wall = time.time() if wall_s is None else wall_s
