@@ -21,6 +21,7 @@ from bridge.calibration.model import Calibrator
 from bridge.calibration.store import CalibrationHistory
 from bridge.clock import BridgeClock
 from bridge.device_text import DeviceTextLimiter, TextOut
+from bridge.estimate_guard import guarded_update
 from bridge.fusion.interface import Estimator, create_estimator
 from bridge.link_diagnosis import InputWatch, describe
 from bridge.mavlink.endpoint import MavlinkEndpoint
@@ -268,23 +269,18 @@ class Pipeline:
             self.estimate_sink(sample, estimate)
 
     def _estimate(self, sample: ImuSample, dt_s: float, time_s: float) -> Estimate:
-        """The estimator's update; an output that is not finite (or an estimator that fails on
-        a state gone non-finite) resets it, with a warning and AHRS unhealthy for a while, and
-        the sample goes to the fresh estimator instead."""
-        try:
-            self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
-            estimate = self.estimator.estimate(time_s)
-            if _finite(estimate):
-                return estimate
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-            log.warning("estimator failed: %s", exc)
-        self.stats.estimate_resets += 1
-        self._estimate_fault_s = self.clock()
-        self._warn_every("estimate", "estimate became non-finite: estimator reset")
-        self._report_health(self.clock())
-        self.estimator.reset()
-        self.estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
-        return self.estimator.estimate(time_s)
+        """The estimator's update; a non-finite output resets it (``bridge.estimate_guard``),
+        with a warning and AHRS unhealthy for a while."""
+        estimate, was_reset = guarded_update(self.estimator, sample, dt_s, time_s)
+        if was_reset:
+            self.stats.estimate_resets += 1
+            now = self.clock()
+            first = now - self._estimate_fault_s >= self.settings.health_interval_s
+            self._estimate_fault_s = now
+            self._warn_every("estimate", "estimate became non-finite: estimator reset")
+            if first:
+                self._report_health(now)
+        return estimate
 
     def _watch_clock(self) -> None:
         frozen = self.timebase.clock_frozen
@@ -472,14 +468,3 @@ class Pipeline:
         """Log a warning and send it as STATUSTEXT."""
         log.warning("%s", text)
         self.endpoint.statustext(MAV_SEVERITY_WARNING, text)
-
-
-def _finite(estimate: Estimate) -> bool:
-    """The attitude, rates, velocity and position an estimate publishes are all finite."""
-    return bool(
-        np.isfinite(estimate.quaternion).all()
-        and np.isfinite(estimate.euler_rad).all()
-        and np.isfinite(estimate.rates_rads).all()
-        and np.isfinite(estimate.velocity_mps).all()
-        and np.isfinite(estimate.position_m).all()
-    )

@@ -1,0 +1,58 @@
+"""Keeps a non-finite estimate from ever being published.
+
+A NaN that slips into an estimator (a corrupted state, a bias gone NaN) would otherwise freeze
+or poison every message built from it. ``guarded_update`` runs one update and, when the output
+is not finite or the estimator fails on its own state, resets the estimator and gives it the
+sample afresh; if even a fresh estimator cannot take the sample, the reset state is returned.
+The caller reports the reset (warning, AHRS unhealthy).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from bridge.fusion.interface import Estimator
+from bridge.records import Estimate, ImuSample
+
+log = logging.getLogger(__name__)
+
+_FAILURES = (ValueError, ArithmeticError, np.linalg.LinAlgError)
+"""What an estimator raises on a state gone non-finite (normalising a NaN quaternion...)."""
+
+
+def finite(estimate: Estimate) -> bool:
+    """The attitude, rates, velocity and position an estimate publishes are all finite."""
+    return bool(
+        np.isfinite(estimate.quaternion).all()
+        and np.isfinite(estimate.euler_rad).all()
+        and np.isfinite(estimate.rates_rads).all()
+        and np.isfinite(estimate.velocity_mps).all()
+        and np.isfinite(estimate.position_m).all()
+    )
+
+
+def _update(estimator: Estimator, sample: ImuSample, dt_s: float, time_s: float) -> Estimate | None:
+    try:
+        estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
+        estimate = estimator.estimate(time_s)
+    except _FAILURES as exc:
+        log.warning("estimator failed: %s", exc)
+        return None
+    return estimate if finite(estimate) else None
+
+
+def guarded_update(
+    estimator: Estimator, sample: ImuSample, dt_s: float, time_s: float
+) -> tuple[Estimate, bool]:
+    """(a finite estimate after ``sample``, whether the estimator had to be reset)."""
+    estimate = _update(estimator, sample, dt_s, time_s)
+    if estimate is not None:
+        return estimate, False
+    estimator.reset()
+    estimate = _update(estimator, sample, dt_s, time_s)
+    if estimate is None:
+        estimator.reset()  # this sample breaks even a fresh estimator: publish the reset state
+        estimate = estimator.estimate(time_s)
+    return estimate, True
