@@ -13,6 +13,8 @@ skipped; this module watches the raw bytes themselves and, once they have arrive
   sketch, a serial console, the text format expected as binary);
 - **not this firmware**: 0x00-delimited frames, mostly of one length, valid COBS, whose CRC
   fails (another protocol, or a firmware of another protocol version);
+- **the other wire format**: this firmware's own frames (good CRC) or the report's own text
+  lines, while ``--format`` asks for the other one;
 - otherwise: bytes with no structure the bridge knows (a different device on this port).
 
 Times are seconds on the bridge clock.
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 
 from bridge.protocol.cobs import CobsError, cobs_decode
 from bridge.protocol.crc import crc16_ccitt_false
+from bridge.protocol.text import TextFrameError, parse_line
 
 SAMPLE_BYTES = 4096
 """The most recent bytes kept for the statistics."""
@@ -41,6 +44,7 @@ class InputProblem(enum.Enum):
     WRONG_BAUD = "wrong baud"
     WRONG_FORMAT = "wrong format"
     OTHER_FIRMWARE = "other firmware"
+    FORMAT_MISMATCH = "format setting"
     UNKNOWN = "unknown device"
 
 
@@ -51,6 +55,7 @@ _ADVICE = {
     "another sketch, or check --format",
     InputProblem.OTHER_FIRMWARE: "0x00-delimited frames whose CRC fails: not this firmware "
     "(or another protocol version); flash firmware/imu_bridge",
+    InputProblem.FORMAT_MISMATCH: "the device speaks the other wire format: use --format auto",
     InputProblem.UNKNOWN: "bytes but no known framing: is this the IMU's port?",
 }
 
@@ -79,6 +84,8 @@ class ByteStatistics:
     run_like: float
     printable: float
     lines: int
+    lines_valid: float
+    """Share of the complete lines that are the report's ``ax ay az;gx gy gz;mx my mz``."""
     frames: int
     frames_one_length: float
     frames_cobs_valid: float
@@ -100,6 +107,14 @@ def byte_statistics(data: bytes) -> ByteStatistics:
         if len(packet) >= 5:
             crc = int.from_bytes(packet[-2:], "little")
             crc_valid += crc16_ccitt_false(packet[:-2]) == crc
+    lines = data.split(b"\n")[1:-1]
+    valid_lines = 0
+    for line in lines:
+        try:
+            parse_line(line)
+        except TextFrameError:
+            continue
+        valid_lines += 1
     most = Counter(len(c) for c in chunks).most_common(1)
     nframes = max(len(chunks), 1)
     return ByteStatistics(
@@ -109,6 +124,7 @@ def byte_statistics(data: bytes) -> ByteStatistics:
         run_like=sum(v for b, v in counts.items() if b in _RUN_BYTES) / n,
         printable=sum(v for b, v in counts.items() if b in _PRINTABLE) / n,
         lines=counts[0x0A],
+        lines_valid=valid_lines / max(len(lines), 1),
         frames=len(chunks),
         frames_one_length=(most[0][1] / nframes) if most else 0.0,
         frames_cobs_valid=cobs_valid / nframes,
@@ -119,6 +135,8 @@ def byte_statistics(data: bytes) -> ByteStatistics:
 def diagnose(data: bytes) -> InputProblem:
     """The likeliest reason ``data`` (bytes that decoded to nothing) is unusable."""
     s = byte_statistics(data)
+    if (s.frames >= 3 and s.frames_crc_valid >= 0.5) or (s.lines >= 3 and s.lines_valid >= 0.5):
+        return InputProblem.FORMAT_MISMATCH
     if s.printable >= 0.9 and s.lines >= 2:
         return InputProblem.WRONG_FORMAT
     if (

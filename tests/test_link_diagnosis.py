@@ -36,6 +36,8 @@ TEXT = b"".join(
             InputProblem.OTHER_FIRMWARE,
         ),
         (random.Random(7).randbytes(4000), InputProblem.UNKNOWN),
+        (BINARY, InputProblem.FORMAT_MISMATCH),  # this firmware, --format text
+        (TEXT, InputProblem.FORMAT_MISMATCH),  # the report's sketch, --format binary
     ],
     ids=[
         "bin@115200",
@@ -46,6 +48,8 @@ TEXT = b"".join(
         "csv",
         "cobs",
         "random",
+        "binary-as-text",
+        "text-as-binary",
     ],
 )
 def test_diagnosis_names_the_likely_cause(data: bytes, expected: InputProblem) -> None:
@@ -113,5 +117,23 @@ def test_wrong_baud_garbage_over_a_minute_is_reported_every_30_s(tmp_path) -> No
         unusable = [t for t in got.texts() if "IMU input unusable" in t]
         assert len(unusable) == 3, unusable
         assert all(t.startswith("IMU input unusable (wrong baud?)") for t in unusable)
+    finally:
+        bridge.close()
+
+
+@pytest.mark.parametrize(
+    ("fmt", "data"), [("text", BINARY), ("binary", TEXT)], ids=["binary-as-text", "text-as-binary"]
+)
+def test_the_other_wire_format_is_named(tmp_path, fmt: str, data: bytes) -> None:
+    bridge = HandFed(tmp_path, fmt=fmt)
+    try:
+        for k in range(40):  # 4 s of the device's bytes in 0.1 s reads
+            chunk = data[(k * 500) % (len(data) - 500) :][:500]
+            bridge.feed(chunk, (k + 1) * 0.1)
+        got = bridge.settle()
+        unusable = [t for t in got.texts() if t.startswith("IMU input unusable")]
+        assert len(unusable) == 1
+        assert unusable[0].startswith("IMU input unusable (format setting?)")
+        assert bridge.pipeline.health(bridge.clock.now_s).reason == "unusable input: format setting"
     finally:
         bridge.close()
