@@ -2,7 +2,8 @@
 
 A device that floods TEXT (a fault loop, a hostile or broken firmware) must not flood every
 ground station: texts pass through a token bucket (``burst`` at once, then ``rate_per_s``);
-the ones it holds back are counted and summarised in one line when texts may flow again.
+the ones it holds back are counted and summarised in one line, at most every
+``summary_interval_s``, so a long flood costs a ground station a line now and then.
 
 Severity: the device's own severity is capped at WARNING, so a device cannot raise an
 EMERGENCY on a ground station, unless the text reports a sensor failure (the firmware's
@@ -29,10 +30,12 @@ SENSOR_FAILURE = re.compile(
 
 @dataclass(frozen=True)
 class DeviceTextSettings:
-    """``rate_per_s`` texts per second on average (tokens), at most ``burst`` at once."""
+    """``rate_per_s`` texts per second on average (tokens), at most ``burst`` at once; the
+    held-back ones summarised at most every ``summary_interval_s`` (s)."""
 
     rate_per_s: float = 2.0
     burst: float = 10.0
+    summary_interval_s: float = 5.0
 
 
 DEFAULT_DEVICE_TEXT_SETTINGS = DeviceTextSettings()
@@ -66,6 +69,7 @@ class DeviceTextLimiter:
         self._last_s: float | None = None
         self._held = 0
         """Texts held back since the last summary."""
+        self._last_summary_s = -float("inf")
 
     def _refill(self, now_s: float) -> None:
         if self._last_s is not None and now_s > self._last_s:
@@ -78,7 +82,7 @@ class DeviceTextLimiter:
         """What to send for ``text`` arriving at ``now_s``: the summary of what was held back
         (when there is one and a token for it), then the text itself, or nothing."""
         self._refill(now_s)
-        out = self._summary()
+        out = self._summary(now_s)
         if self._tokens >= 1.0:
             self._tokens -= 1.0
             self.passed += 1
@@ -91,17 +95,16 @@ class DeviceTextLimiter:
     def poll(self, now_s: float) -> list[TextOut]:
         """The summary of held-back texts once a token is free again (call periodically)."""
         self._refill(now_s)
-        return self._summary()
+        return self._summary(now_s)
 
-    def _summary(self) -> list[TextOut]:
+    def _summary(self, now_s: float) -> list[TextOut]:
         if not self._held or self._tokens < 1.0:
             return []
+        if now_s - self._last_summary_s < self.settings.summary_interval_s:
+            return []
         self._tokens -= 1.0
+        self._last_summary_s = now_s
         held, self._held = self._held, 0
-        return [
-            TextOut(
-                MAV_SEVERITY_WARNING,
-                f"IMU: {held} device message{'s' if held != 1 else ''} suppressed "
-                f"(more than {self.settings.rate_per_s:g}/s)",
-            )
-        ]
+        plural = "s" if held != 1 else ""
+        rate = f"{self.settings.rate_per_s:g}/s"
+        return [TextOut(MAV_SEVERITY_WARNING, f"IMU: {held} text{plural} suppressed (over {rate})")]
