@@ -370,7 +370,7 @@ def _first_calibration(
         history = store.apply_calibration(calibration, "first start")
         log.info("simulated device calibrated; saved to %s", store.calibration_path)
         calibration = history.calibration
-    except SettingsWriteError as exc:
+    except (SettingsWriteError, ValueError) as exc:
         log.warning("simulated device calibrated, but not saved: %s", exc)
     return dataclasses.replace(settings, calibration=calibration)
 
@@ -438,6 +438,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             log.info("source: %s", opened.description)
             pipeline = Pipeline(opened.source, settings, clock=clock, store=store)
             if recording is not None:
+                _watch_recording(recording, opened.source, pipeline)
                 tlog = stack.enter_context(recording.open_tlog())
                 pipeline.endpoint.attach_tlog(tlog)
                 log.info("%s", recording.describe())
@@ -449,6 +450,23 @@ def cmd_run(args: argparse.Namespace) -> int:
             return EXIT_FAILURE
     _print_summary(pipeline)
     return 0
+
+
+def _watch_recording(recording: RunRecording, source: object, pipeline: Pipeline) -> None:
+    """A recording that fails (a full disk, a file-size limit) stops, and the bridge goes on:
+    the person is told in the log and by STATUSTEXT, and SYS_STATUS shows the LOGGING bit
+    unhealthy for the rest of the run."""
+    from bridge.sources.capture import CaptureWriter
+
+    if isinstance(source, CaptureWriter):
+        recording.attach_capture(source)
+    pipeline.set_recording_health(present=True, healthy=True)
+
+    def failed(reason: str) -> None:
+        pipeline.set_recording_health(present=True, healthy=False)
+        pipeline.warn(f"Recording stopped: {reason}")
+
+    recording.set_failure_handler(failed)
 
 
 def _run_until_stopped(pipeline: Pipeline, duration_s: float | None) -> None:

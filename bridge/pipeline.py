@@ -439,6 +439,7 @@ class Pipeline:
             samples_lost=stats.samples_lost,
             link_interruptions=self.stats.disconnects + self.stats.silences,
             device_restarts=stats.device_restarts,
+            mavlink_rejected=self.endpoint.stats.packets_rejected,
             logging_present=self._recording[0],
             logging_healthy=self._recording[1],
             reason=reason,

@@ -56,9 +56,9 @@ DEFAULT_STATUS_SETTINGS = StatusSettings()
 
 
 def clients_seen(stats: EndpointStats) -> int:
-    """MAVLink clients seen: the connections that have received a packet from a ground station
-    (a udpout connection counts once its peer answers)."""
-    return sum(1 for c in stats.connections if c.packets_received > 0)
+    """MAVLink clients seen: the ground stations the endpoint serves now (a udpout output's
+    destination counts once it has sent a packet)."""
+    return sum(c.clients if c.packets_received > 0 else 0 for c in stats.connections)
 
 
 def estimator_state(estimate: Estimate | None) -> str:

@@ -49,10 +49,11 @@ def test_sys_status_counters_and_logging_as_a_peer_decodes_them() -> None:
     assert not msg.onboard_control_sensors_health & LOGGING
     healthy_log = dataclasses.replace(health, logging_healthy=True)
     assert status_messages.sensor_bits(healthy_log)[2] & LOGGING
-    # No recorder: LOGGING neither present nor healthy; GEOFENCE only in health, never present.
+    # No recorder: LOGGING neither present nor healthy; GEOFENCE nowhere (the bridge has none).
     present, enabled, healthy = status_messages.sensor_bits(LinkHealth())
     assert not (present | enabled | healthy) & LOGGING
-    assert healthy & GEOFENCE and not (present | enabled) & GEOFENCE
+    assert not (present | enabled | healthy) & GEOFENCE
+    assert healthy & ~present == 0  # nothing healthy that is not present
 
 
 def test_recording_health_reaches_sys_status(tmp_path) -> None:

@@ -75,13 +75,12 @@ def sensor_bits(health: LinkHealth | None) -> tuple[int, int, int]:
     the device has one, LOGGING while a recorder runs. The sensors cannot be healthy while the
     device link is down, whatever the flags say.
 
-    GEOFENCE: never present or enabled (the bridge has no fence), but its *health* bit is always
-    set. In common.xml the health bitmap says "0: error, 1: healthy", so a health bit without
-    its present bit reports no error and claims no fence; ArduPilot does the same (AC_Fence sets
-    the health bit unless a fence is breached, present or not). MAVProxy 1.8.75's fence module
-    (loaded by default, ``mavproxy_fence.py`` ``handle_sys_status``) ignores the present bit
-    and says "fence breach" whenever the GEOFENCE health bit goes from set to clear, starting
-    from "healthy": a clear bit would make it announce a breach at the first SYS_STATUS.
+    Health is a subset of present: no bit claims a sensor the bridge does not have. GEOFENCE
+    in particular is clear in all three (the bridge has no fence). ArduPilot sets the GEOFENCE
+    health bit on vehicles without a fence, and MAVProxy 1.8.75's fence module (loaded by
+    default, ``mavproxy_fence.py`` ``handle_sys_status``) ignores the present bit and starts
+    from "healthy", so it says "fence breach" once at the first SYS_STATUS from the bridge;
+    that is MAVProxy's assumption, not a fault (``module unload fence`` silences it).
     """
     link = health if health is not None else LinkHealth()
     present = SENSORS_PRESENT
@@ -89,7 +88,7 @@ def sensor_bits(health: LinkHealth | None) -> tuple[int, int, int]:
         present |= M.MAV_SYS_STATUS_SENSOR_3D_MAG
     if link.logging_present:
         present |= M.MAV_SYS_STATUS_LOGGING
-    healthy = M.MAV_SYS_STATUS_GEOFENCE
+    healthy = 0
     if link.logging_present and link.logging_healthy:
         healthy |= M.MAV_SYS_STATUS_LOGGING
     if link.device_connected:
@@ -101,7 +100,7 @@ def sensor_bits(health: LinkHealth | None) -> tuple[int, int, int]:
             healthy |= M.MAV_SYS_STATUS_SENSOR_3D_MAG
         if link.ahrs_healthy:
             healthy |= M.MAV_SYS_STATUS_AHRS
-    return present, present, healthy
+    return present, present, healthy & present
 
 
 def _count(value: int) -> int:

@@ -191,11 +191,11 @@ HEALTHY = LinkHealth(
 @pytest.mark.parametrize(
     ("health", "present", "healthy"),
     [
-        (None, 0x200007, 0x100000),  # before the first report: nothing healthy yet
-        (HEALTHY, 0x200007, 0x300007),
-        (replace(HEALTHY, mag_present=False), 0x200003, 0x300003),
-        (replace(HEALTHY, device_connected=False), 0x200007, 0x100000),
-        (replace(HEALTHY, mag_healthy=False, ahrs_healthy=False), 0x200007, 0x100003),
+        (None, 0x200007, 0x000000),  # before the first report: nothing healthy yet
+        (HEALTHY, 0x200007, 0x200007),
+        (replace(HEALTHY, mag_present=False), 0x200003, 0x200003),
+        (replace(HEALTHY, device_connected=False), 0x200007, 0x000000),
+        (replace(HEALTHY, mag_healthy=False, ahrs_healthy=False), 0x200007, 0x000003),
     ],
 )
 def test_sensor_bits_table(health, present, healthy):
@@ -206,10 +206,10 @@ def test_sys_status_bits_and_counters(linked, clock):
     endpoint, peer = linked
     (first,) = of_type(peer.received, "SYS_STATUS")  # from connect(), before any health report
     assert first.onboard_control_sensors_present == 0x200007
-    assert first.onboard_control_sensors_health == 0x100000
+    assert first.onboard_control_sensors_health == 0
 
     cases = [
-        (HEALTHY, 0x200007, 0x300007),
+        (HEALTHY, 0x200007, 0x200007),
         (
             LinkHealth(
                 device_connected=True,
@@ -219,7 +219,7 @@ def test_sys_status_bits_and_counters(linked, clock):
                 ahrs_healthy=True,
             ),
             0x200003,
-            0x300003,
+            0x200003,
         ),
         # Device link lost: nothing can be healthy, whatever the flags still say.
         (
@@ -231,7 +231,7 @@ def test_sys_status_bits_and_counters(linked, clock):
                 ahrs_healthy=True,
             ),
             0x200007,
-            0x100000,
+            0x000000,
         ),
         (
             LinkHealth(
@@ -242,7 +242,7 @@ def test_sys_status_bits_and_counters(linked, clock):
                 ahrs_healthy=False,
             ),
             0x200007,
-            0x100001,
+            0x000001,
         ),
     ]
     for n, (health, present, healthy) in enumerate(cases, start=1):
