@@ -299,14 +299,24 @@ def test_the_bridge_runs_on_when_its_recording_cannot_be_written(tmp_path: Path)
         proc = subprocess.Popen(
             cmd, cwd=REPO, env=env, stderr=err, preexec_fn=_limited(LIMIT_BYTES)
         )
+    logging_bit = 0x1000000  # MAV_SYS_STATUS_LOGGING
+    told: list[str] = []
+    logging_health: list[bool] = []
     try:
         deadline = time.monotonic() + 4 * TIMEOUT_S
         after_failure = 0
-        while after_failure < 50:
+        while after_failure < 50 or not logging_health or logging_health[-1]:
             assert proc.poll() is None, err_path.read_text()
             assert time.monotonic() < deadline, "no failure, or no MAVLink after it"
-            msg = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
-            if msg is not None and "recording stopped" in err_path.read_text():
+            msg = gcs.recv_match(blocking=True, timeout=0.2)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "STATUSTEXT" and "Recording stopped" in msg.text:
+                told.append(msg.text)
+            elif kind == "SYS_STATUS" and msg.onboard_control_sensors_present & logging_bit:
+                logging_health.append(bool(msg.onboard_control_sensors_health & logging_bit))
+            elif kind == "ATTITUDE" and told:
                 after_failure += 1
     finally:
         gcs.close()
@@ -317,8 +327,12 @@ def test_the_bridge_runs_on_when_its_recording_cannot_be_written(tmp_path: Path)
     # Each file says once why it stopped (once the run's recording watches its capture too,
     # the first failure stops both and is the only one).
     assert "File too large" in log
-    assert 1 <= log.count("recording stopped") <= 2
-    assert log.count("tlog recording stopped") <= 1 and log.count("capture recording stopped") <= 1
+    # The ground station is told once (STATUSTEXT, the first chunk of it), and SYS_STATUS shows
+    # the recorder present, healthy at first, then unhealthy for the rest of the run.
+    assert len(told) == 1 and told[0].startswith("Recording stopped")
+    assert logging_health[-1] is False
+    assert log.count("Recording stopped") == 1
+    assert log.count("tlog recording stopped") <= 2 and log.count("capture recording stopped") <= 2
     assert "Traceback" not in log
     files = sorted(records.iterdir())
     assert [p.suffix for p in files] == [".capture", ".tlog"]
