@@ -114,8 +114,8 @@ class MavlinkEndpoint:
         """The MAVLink 2 signing key while the endpoint is open with signing on."""
         self._next_link_id = 0
         self._signing = SigningStats()
-        self._refusal_told: set[Client] = set()
-        """Clients already told (log and STATUSTEXT) that their unsigned messages are refused."""
+        self._refusal_told: set[tuple[Client, str]] = set()
+        """(client, message type) already told (log and STATUSTEXT) that it is refused."""
         """Messages a handler failed on (logged with the traceback the first time)."""
         self._state = registry.Published()
         """What the message builders read."""
@@ -452,8 +452,8 @@ class MavlinkEndpoint:
         stream requests, FTP) need a good signature; the rest (HEARTBEAT, PING, parameter
         reads) is served to anyone, so telemetry flows to ground stations without the key.
         A refusal is counted (``stats.signing``, and ``packets_rejected``) and told once per
-        client in the log and by STATUSTEXT, never answered packet by packet (a flood of
-        unsigned commands gets no flood of answers)."""
+        client and message type in the log and by STATUSTEXT, never answered packet by packet
+        (a flood of unsigned commands gets no flood of answers)."""
         if self._signing_key is None or not needs_signature(msg):
             return True
         if msg.get_signed():
@@ -464,10 +464,11 @@ class MavlinkEndpoint:
             self._signing.badly_signed_refused += 1
         else:
             self._signing.unsigned_refused += 1
-        if client not in self._refusal_told:
-            if len(self._refusal_told) > 4 * self._settings.max_clients:
+        told = (client, msg.get_type())
+        if told not in self._refusal_told:
+            if len(self._refusal_told) > 16 * self._settings.max_clients:
                 self._refusal_told.clear()  # bounded: forgotten clients may be told again
-            self._refusal_told.add(client)
+            self._refusal_told.add(told)
             what = (
                 f"{msg.get_type()} with a bad signature"
                 if badly_signed

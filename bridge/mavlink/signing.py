@@ -55,14 +55,14 @@ REQUIRES_SIGNATURE = frozenset(
         M.MAVLINK_MSG_ID_PARAM_SET,
         M.MAVLINK_MSG_ID_PARAM_EXT_SET,
         M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM,
-        M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
         M.MAVLINK_MSG_ID_SETUP_SIGNING,
     }
 )
 """Messages that change the bridge's state or make it act: commands (estimator reset, stream
 intervals, REQUEST_MESSAGE, calibration), COMMAND_ACK (it confirms calibration positions),
-parameter writes, stream-rate requests, FTP, and a new signing key. Everything else (HEARTBEAT,
-PING, parameter reads) is answered for any ground station, signed or not."""
+parameter writes, stream-rate requests, and a new signing key. Everything else (HEARTBEAT,
+PING, parameter reads, MAVLink FTP, which the bridge answers with a NAK so that ground stations
+fall back to the parameter protocol at once) is answered for any ground station."""
 
 
 @dataclass

@@ -140,3 +140,42 @@ def test_without_a_key_nothing_is_refused(endpoints: Any, stations: Any) -> None
     poll_until(endpoint, lambda: bool(_resets(requests)) or bool(requests.extend(endpoint.poll())))
     assert endpoint.stats.signing is None
     assert not endpoint.signing
+
+
+def test_ftp_is_answered_unsigned_so_ground_stations_fall_back_at_once(
+    signed_endpoint: Any, stations: Callable[..., Station]
+) -> None:
+    """MAVProxy asks for its parameters by MAVLink FTP first; the NAK must come whatever the
+    signature, or it waits for a timeout before it falls back to PARAM_REQUEST_LIST."""
+    import struct
+
+    endpoint, port = signed_endpoint
+    station = stations(port)
+    join(endpoint, station)
+    body = struct.pack("<HBBBBBBI", 1, 0, 4, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"  # OpenFileRO
+    station.mav.file_transfer_protocol_send(0, 1, 1, list(body) + [0] * (251 - len(body)))
+    deadline = 100
+    while not of_type(station.received, "FILE_TRANSFER_PROTOCOL") and deadline:
+        endpoint.poll()
+        wait_kinds(station, "FILE_TRANSFER_PROTOCOL", 1, timeout_s=0.02)
+        deadline -= 1
+    assert of_type(station.received, "FILE_TRANSFER_PROTOCOL")
+    assert endpoint.stats.signing.refused == 0
+
+
+def test_each_kind_of_refused_message_is_told_once(
+    signed_endpoint: Any, stations: Callable[..., Station]
+) -> None:
+    endpoint, port = signed_endpoint
+    station = stations(port)
+    join(endpoint, station)
+    for _ in range(3):
+        _reset(station)
+        station.mav.param_set_send(1, 1, b"SR_ATT_HZ", 5.0, 9)
+    poll_until(endpoint, lambda: endpoint.stats.signing.unsigned_refused == 6)
+    wait_kinds(station, "STATUSTEXT", 2)
+    refusals = sorted(t for t in texts(station.received) if t.startswith("Refused"))
+    assert refusals == [
+        "Refused unsigned COMMAND_LONG: signing is on",
+        "Refused unsigned PARAM_SET: signing is on",
+    ]
