@@ -125,6 +125,7 @@ SYS_STATUS_FRESH_S = 1.5
 RSS_PERIOD_S = 1.0
 """How often the bridge's VmRSS is sampled."""
 HEARTBEAT_PERIOD_S = 1.0
+CLIENT_RCVBUF_BYTES = 4 * 1024 * 1024
 STARTUP_TIMEOUT_S = 30.0
 """Longest wait for the bridge to open the port and answer the client."""
 WRITE_TIMEOUT_S = 10.0
@@ -200,6 +201,8 @@ class FloodBooks:
     """(command name, MAV_RESULT) -> COMMAND_ACKs received."""
     param_echoes: int = 0
     """PARAM_VALUE COMPASS_DEC received: a PARAM_SET acknowledged as applied."""
+    datagrams_received: int = 0
+    """Everything the bridge sent the unsigned peer (its streams included)."""
 
     @property
     def accepted(self) -> int:
@@ -397,6 +400,9 @@ class GoodClient:
         )
         if key is not None:
             self.conn.setup_signing(key, sign_outgoing=True)
+        # Room for a second of the bridge's streams, so a stall of this process on a busy
+        # machine is not counted as the bridge losing samples (the kernel may cap it lower).
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, CLIENT_RCVBUF_BYTES)
         self.fd: int = self.conn.port.fileno()
         self.interval_acked = False
         self.heard_bridge = False
@@ -559,6 +565,7 @@ class HostilePeer:
                 return
             except OSError:
                 return
+            self.books.datagrams_received += 1
             if len(data) < 10 or data[0] != _MAVLINK2_MAGIC:
                 continue
             msg_id = data[7] | (data[8] << 8) | (data[9] << 16)
@@ -811,7 +818,10 @@ def _feed_loop(
     books = feed.books
     start_s = time.monotonic()
     assert feed.pty.master is not None
-    fds = [feed.pty.master, client.fd, hostile.fd]
+    # The hostile peer's socket is drained every turn but does not wake the loop: the bridge
+    # streams to it too, and waking for each of those datagrams would cost this process CPU
+    # the bridge could use.
+    fds = [feed.pty.master, client.fd]
     while books.frames_generated < total:
         now = time.monotonic()
         due = min(total, int((now - start_s) / period_s) + 1)
@@ -1069,7 +1079,8 @@ def format_report(result: SoakResult) -> str:
     acks = ", ".join(f"{name} result {code}: {n}" for (name, code), n in sorted(flood.acks.items()))
     lines.append(
         f"answers to the hostile peer: {acks or 'no COMMAND_ACK'}; "
-        f"PARAM_VALUE COMPASS_DEC echoes: {flood.param_echoes}"
+        f"PARAM_VALUE COMPASS_DEC echoes: {flood.param_echoes}; "
+        f"datagrams the bridge sent it: {flood.datagrams_received}"
     )
     if result.first_not_carried:
         shown = ", ".join(str(i) for i in result.first_not_carried)
