@@ -21,10 +21,10 @@ What runs:
   sequence numbers (one 16-bit counter over all packets) and its micros timestamps, 1000 us
   apart. The frames are written ``--speedup`` times faster than real time, each in its own
   write; the firmware clock still advances 1 ms per sample, so the bridge sees a 1 kHz device.
-- **Garbage** on the serial line at ``--garbage-rate`` (default 0.002: before 2 in 1000 sample
-  frames, drawn at random), one of three kinds in turn: a burst of 1-64 random bytes followed by
-  a 0x00 delimiter; the frame itself with one bit flipped; the frame itself cut short (1 to
-  length-2 bytes) and delimited. A damaged frame is that sample lost on the line (its sequence
+- **Garbage** on the serial line at ``--garbage-rate`` (default 0.002: 2 in 1000 sample frames,
+  drawn at random), one of three kinds in turn: a burst of 1-64 random bytes and a 0x00
+  delimiter before the frame; the frame itself with one bit flipped; the frame itself cut short
+  (1 to length-2 bytes) and delimited. A damaged frame is that sample lost on the line (its sequence
   number never arrives intact); the books count frames written intact, damaged frames and
   garbage bytes exactly. Every injection ends with a delimiter, so it never spoils the next
   frame.
