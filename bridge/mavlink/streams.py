@@ -165,6 +165,11 @@ class StreamSchedule:
         tolerance = _EPSILON_S
         if state.sample_driven and self._sample_period_s is not None:
             tolerance = 0.5 * self._sample_period_s
+            if interval <= self._sample_period_s + _EPSILON_S:
+                # Every sample: sent with each one, however its stamp jitters (the time base
+                # may stamp a sample a little early when a prompt arrival lowers its offset).
+                state.next_due_s = now_s + interval
+                return True
         early_s = state.next_due_s - now_s
         if tolerance < early_s <= interval + tolerance:
             return False

@@ -42,6 +42,18 @@ def test_jittery_sample_stamps_still_pick_every_4th_sample():
     assert sent_indices(attitude_schedule(), MSG_ATTITUDE, times) == list(range(0, 2000, 4))
 
 
+def test_every_sample_asked_for_is_every_sample_however_its_stamps_jitter():
+    """A ground station asking for the sample rate gets one message per sample, also when the
+    time base stamps a sample early by most of a period (a prompt arrival lowering its offset)."""
+    rng = np.random.default_rng(11)
+    times = [k * PERIOD_S + j for k, j in enumerate(rng.uniform(-0.9, 0.9, 2000) * PERIOD_S)]
+    times = sorted(times)  # stamps never go backwards
+    schedule = attitude_schedule(RATE_HZ)
+    assert sent_indices(schedule, MSG_ATTITUDE, times) == list(range(2000))
+    faster = attitude_schedule(2 * RATE_HZ)  # asked above the sample rate: clamped to it
+    assert sent_indices(faster, MSG_ATTITUDE, times) == list(range(2000))
+
+
 def test_a_rate_that_does_not_divide_the_sample_rate_keeps_its_average():
     times = [k * PERIOD_S for k in range(2000)]
     sent = sent_indices(attitude_schedule(30.0), MSG_ATTITUDE, times)
