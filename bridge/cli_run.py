@@ -486,6 +486,11 @@ def _run_until_stopped(pipeline: Pipeline, duration_s: float | None) -> None:
 
 
 def _print_summary(pipeline: Pipeline) -> None:
+    """The run in one line; then, when something was wrong, what: bytes that never decoded
+    (with the diagnosis), corrupt frames by reason, MAVLink packets rejected."""
+    from bridge.link_diagnosis import describe
+    from bridge.protocol.decoder import CORRUPT_REASONS
+
     s, d = pipeline.stats, pipeline.decoder.stats
     log.info(
         "done: %d samples (%d with compass), %d corrupt frames, %d lost samples, %d disconnects",
@@ -495,3 +500,19 @@ def _print_summary(pipeline: Pipeline) -> None:
         d.samples_lost,
         s.disconnects,
     )
+    problem = pipeline.input_watch.problem
+    if d.frames_ok == 0 and d.bytes_received > 0:
+        why = f": {describe(problem)}" if problem is not None else ""
+        log.warning("%d bytes arrived and none decoded%s", d.bytes_received, why)
+    if d.frames_corrupt:
+        reasons = ", ".join(
+            f"{getattr(d, 'corrupt_' + r)} {r.replace('_', ' ')}"
+            for r in CORRUPT_REASONS
+            if getattr(d, "corrupt_" + r)
+        )
+        log.info("corrupt frames: %s (last: %s)", reasons, d.last_error)
+    rejected = pipeline.endpoint.stats.packets_rejected
+    if rejected:
+        signing = pipeline.endpoint.stats.signing
+        refused = f", {signing.refused} refused unsigned or badly signed" if signing else ""
+        log.info("MAVLink packets rejected: %d%s", rejected, refused)
