@@ -339,7 +339,7 @@ def _settings(
             "endpoint.outputs": outputs or None,
             "endpoint.system_id": args.system_id,
             "endpoint.component_id": args.component_id,
-            "endpoint.signing_key_file": args.signing_key,
+            "endpoint.signing_key_file": getattr(args, "signing_key", None),
         },
     )
 
@@ -382,6 +382,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bridge.mavlink.endpoint import EndpointError
     from bridge.pipeline import Pipeline
     from bridge.recording import RecordingError
+    from bridge.run_report import print_summary, watch_recording
     from bridge.source_factory import open_source
     from bridge.sources.base import SourceError
     from bridge.status_line import StatusReporter
@@ -438,7 +439,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             log.info("source: %s", opened.description)
             pipeline = Pipeline(opened.source, settings, clock=clock, store=store)
             if recording is not None:
-                _watch_recording(recording, opened.source, pipeline)
+                watch_recording(recording, opened.source, pipeline)
                 tlog = stack.enter_context(recording.open_tlog())
                 pipeline.endpoint.attach_tlog(tlog)
                 log.info("%s", recording.describe())
@@ -448,25 +449,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         except (SourceError, EndpointError, OSError) as exc:
             print(f"imu-bridge: {exc}", file=sys.stderr)
             return EXIT_FAILURE
-    _print_summary(pipeline)
+    print_summary(pipeline)
     return 0
-
-
-def _watch_recording(recording: RunRecording, source: object, pipeline: Pipeline) -> None:
-    """A recording that fails (a full disk, a file-size limit) stops, and the bridge goes on:
-    the person is told in the log and by STATUSTEXT, and SYS_STATUS shows the LOGGING bit
-    unhealthy for the rest of the run."""
-    from bridge.sources.capture import CaptureWriter
-
-    if isinstance(source, CaptureWriter):
-        recording.attach_capture(source)
-    pipeline.set_recording_health(present=True, healthy=True)
-
-    def failed(reason: str) -> None:
-        pipeline.set_recording_health(present=True, healthy=False)
-        pipeline.warn(f"Recording stopped: {reason}")
-
-    recording.set_failure_handler(failed)
 
 
 def _run_until_stopped(pipeline: Pipeline, duration_s: float | None) -> None:
@@ -483,36 +467,3 @@ def _run_until_stopped(pipeline: Pipeline, duration_s: float | None) -> None:
     finally:
         signal.signal(signal.SIGINT, previous_int)
         signal.signal(signal.SIGTERM, previous_term)
-
-
-def _print_summary(pipeline: Pipeline) -> None:
-    """The run in one line; then, when something was wrong, what: bytes that never decoded
-    (with the diagnosis), corrupt frames by reason, MAVLink packets rejected."""
-    from bridge.link_diagnosis import describe
-    from bridge.protocol.decoder import CORRUPT_REASONS
-
-    s, d = pipeline.stats, pipeline.decoder.stats
-    log.info(
-        "done: %d samples (%d with compass), %d corrupt frames, %d lost samples, %d disconnects",
-        s.samples,
-        s.mag_samples,
-        d.frames_corrupt,
-        d.samples_lost,
-        s.disconnects,
-    )
-    problem = pipeline.input_watch.problem
-    if d.frames_ok == 0 and d.bytes_received > 0:
-        why = f": {describe(problem)}" if problem is not None else ""
-        log.warning("%d bytes arrived and none decoded%s", d.bytes_received, why)
-    if d.frames_corrupt:
-        reasons = ", ".join(
-            f"{getattr(d, 'corrupt_' + r)} {r.replace('_', ' ')}"
-            for r in CORRUPT_REASONS
-            if getattr(d, "corrupt_" + r)
-        )
-        log.info("corrupt frames: %s (last: %s)", reasons, d.last_error)
-    rejected = pipeline.endpoint.stats.packets_rejected
-    if rejected:
-        signing = pipeline.endpoint.stats.signing
-        refused = f", {signing.refused} refused unsigned or badly signed" if signing else ""
-        log.info("MAVLink packets rejected: %d%s", rejected, refused)

@@ -277,12 +277,14 @@ class ReplayResult:
         )
 
 
-def _listen_only_output() -> str:
-    """A udpin connection on a free local port: every message is built and logged, and goes
-    nowhere until a ground station sends to it."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return f"udpin:127.0.0.1:{int(s.getsockname()[1])}"
+def _sink_socket() -> socket.socket:
+    """A local UDP socket nobody reads: the output a replay with a tlog and no MAVLink output
+    sends to, so that every message is built, sent and logged (a udpout output has its one
+    client, the destination, from the start), and the datagrams end in the kernel's buffer."""
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    return sink
 
 
 def run_replay(
@@ -295,8 +297,10 @@ def run_replay(
     outputs replaced by ``replay.outputs``). Raises ``SourceError`` for an unreadable capture,
     ``EndpointError`` for an output that cannot open, ``OSError`` for an output file."""
     outputs = replay.outputs
+    discard = None
     if not outputs and replay.tlog_path is not None:
-        outputs = (_listen_only_output(),)
+        discard = _sink_socket()
+        outputs = (f"udpout:127.0.0.1:{discard.getsockname()[1]}",)
     settings = dataclasses.replace(
         settings, endpoint=dataclasses.replace(settings.endpoint, outputs=outputs)
     )
@@ -307,6 +311,8 @@ def run_replay(
     source = ReplaySource(replay.capture, clock, replay.realtime, progress.update)
     endpoint = _OfflineEndpoint(settings.endpoint, clock=clock)
     with contextlib.ExitStack() as stack:
+        if discard is not None:
+            stack.callback(discard.close)
         csv_writer: EstimateCsvWriter | None = None
         if replay.csv_path is not None:
             fh = stack.enter_context(open(replay.csv_path, "w", encoding="utf-8", newline=""))

@@ -46,12 +46,14 @@ def test_estimator_state_in_words() -> None:
     assert "relative" in estimator_state(_estimate(f.INITIALISED | f.YAW_RELATIVE))
 
 
-def test_clients_seen_are_connections_that_heard_from_a_ground_station() -> None:
-    def conn(name: str, received: int) -> ConnectionStats:
-        return ConnectionStats(name, 10, received, 0, 0, 0)
+def test_clients_seen_are_the_ground_stations_heard_from() -> None:
+    def conn(name: str, received: int, clients: int) -> ConnectionStats:
+        return ConnectionStats(name, 10, received, 0, 0, 0, clients=clients)
 
-    stats = EndpointStats((conn("a", 0), conn("b", 3), conn("c", 1)))
-    assert clients_seen(stats) == 2
+    # a udpout output's destination is its client from the start, seen once it has answered;
+    # a udpin output's clients are the ground stations it heard from lately.
+    stats = EndpointStats((conn("udpout", 0, 1), conn("udpout2", 3, 1), conn("udpin", 9, 3)))
+    assert clients_seen(stats) == 4
     assert clients_seen(EndpointStats(())) == 0
 
 

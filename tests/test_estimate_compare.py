@@ -332,16 +332,21 @@ def test_cli_usage_and_file_errors(
     two_csvs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     a, b = two_csvs
+    capture = tmp_path / "run.cap"
+    capture.write_bytes(b"")  # the flags are checked before the capture is read
+    cap, csv_out = str(capture), str(tmp_path / "x.csv")
     assert replay_cli() == 2
     assert "needs a CAPTURE to replay, or --compare" in capsys.readouterr().err
-    assert replay_cli("run.cap", "--compare", str(a), str(b)) == 2
+    assert replay_cli(cap, "--compare", str(a), str(b)) == 2
     assert "not both" in capsys.readouterr().err
-    assert replay_cli("--compare", str(a), str(b), "--csv", "x.csv") == 2
+    assert replay_cli("--compare", str(a), str(b), "--csv", csv_out) == 2
     assert "--csv replay a capture" in capsys.readouterr().err
-    assert replay_cli("run.cap", "--csv", "x.csv", "--plot", "x.png") == 2
+    assert replay_cli(cap, "--csv", csv_out, "--plot", str(tmp_path / "x.png")) == 2
     assert "--plot draws a comparison" in capsys.readouterr().err
-    assert replay_cli("--compare", str(a), str(tmp_path / "missing.csv")) == 1
-    assert "missing.csv not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as missing:  # a missing file is a bad flag value
+        replay_cli("--compare", str(a), str(tmp_path / "missing.csv"))
+    assert missing.value.code == 2
+    assert "missing.csv (not found)" in capsys.readouterr().err
     junk = tmp_path / "junk.csv"
     junk.write_text("time,x\n1,2\n")
     assert replay_cli("--compare", str(a), str(junk)) == 1

@@ -45,15 +45,7 @@ from bridge.mavlink.endpoint_settings import DEFAULT_ENDPOINT_SETTINGS, Endpoint
 from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog, open_link
 from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
-from bridge.mavlink.signing import (
-    SignedMavlink,
-    SigningKey,
-    SigningKeyError,
-    SigningStats,
-    carries_signature,
-    load_signing_key,
-    needs_signature,
-)
+from bridge.mavlink.signing_gate import SigningGate
 from bridge.mavlink.stream_requests import log_interval_request, request_data_stream
 from bridge.mavlink.streams import StreamSchedule
 from bridge.parameter_table import ParameterTable
@@ -110,12 +102,8 @@ class MavlinkEndpoint:
         self._sample_period_s: float | None = None
         self._text_id = 0
         self._handler_failures = 0
-        self._signing_key: SigningKey | None = None
-        """The MAVLink 2 signing key while the endpoint is open with signing on."""
-        self._next_link_id = 0
-        self._signing = SigningStats()
-        self._refusal_told: set[tuple[Client, str]] = set()
-        """(client, message type) already told (log and STATUSTEXT) that it is refused."""
+        self._signing: SigningGate | None = None
+        """MAVLink 2 signing, while the endpoint is open with a signing key."""
         """Messages a handler failed on (logged with the traceback the first time)."""
         self._state = registry.Published()
         """What the message builders read."""
@@ -161,12 +149,7 @@ class MavlinkEndpoint:
                 "no MAVLink outputs configured: give at least one connection string, "
                 "e.g. udpout:127.0.0.1:14550"
             )
-        self._signing_key = None
-        if self._settings.signing_key_file:
-            try:
-                self._signing_key = load_signing_key(self._settings.signing_key_file)
-            except SigningKeyError as exc:
-                raise EndpointError(f"MAVLink signing: {exc}") from None
+        self._signing = SigningGate.from_settings(self._settings)
         seen: set[str] = set()
         for url in outputs:
             if url in seen:
@@ -382,13 +365,13 @@ class MavlinkEndpoint:
 
     @property
     def stats(self) -> EndpointStats:
-        signing = None if self._signing_key is None else dataclasses.replace(self._signing)
+        signing = None if self._signing is None else self._signing.stats
         return EndpointStats(tuple(link.stats() for link in self._links), signing)
 
     @property
     def signing(self) -> bool:
         """Whether the endpoint is open with MAVLink 2 signing on."""
-        return self._signing_key is not None
+        return self._signing is not None
 
     # links.Outbox, for the parameter and calibration protocols
 
@@ -431,56 +414,23 @@ class MavlinkEndpoint:
         )
 
     def _client_joined(self, client: Client) -> None:
-        """A client was just made (for a udpin sender's first valid packet, or an output's far
-        end when it opens), before its first packet is parsed with ``client.mav``: with
-        signing on, its pymavlink object signs what it sends and checks signatures (its own
-        link id, so the streams of signed packets stay apart). A udpin sender becomes a client
-        only if one of its packets then passes ``_authorized``."""
-        key = self._signing_key
-        if key is None:
-            return
-        mav = client.mav
-        if not isinstance(mav, SignedMavlink):
-            raise TypeError(f"client {client.name} has no signing-capable MAVLink object")
-        mav.enable_signing(key, link_id=self._next_link_id)
-        self._next_link_id = (self._next_link_id + 1) % 256
+        """A new client (a udpin sender's first valid packet, or an output's far end), before
+        its first packet is parsed with ``client.mav``: set up for signing when it is on."""
+        if self._signing is not None:
+            self._signing.join(client)
 
     def _authorized(self, client: Client, msg: Any) -> bool:
         """Whether ``msg`` from ``client`` may be handled; every decoded message passes here
-        before any handler. With signing on, the messages that change the bridge's state or
-        make it act (``signing.REQUIRES_SIGNATURE``: commands, PARAM_SET, calibration ACKs,
-        stream requests, FTP) need a good signature; the rest (HEARTBEAT, PING, parameter
-        reads) is served to anyone, so telemetry flows to ground stations without the key.
-        A refusal is counted (``stats.signing``, and ``packets_rejected``) and told once per
-        client and message type in the log and by STATUSTEXT, never answered packet by packet
-        (a flood of unsigned commands gets no flood of answers)."""
-        if self._signing_key is None or not needs_signature(msg):
+        before any handler. With signing on, ``SigningGate.check`` decides, and a refusal is
+        counted (``stats.signing``, ``packets_rejected``) and told to the client once per kind
+        of message, never packet by packet (a flood of unsigned commands gets no flood of
+        answers); telemetry still flows to ground stations without the key."""
+        if self._signing is None:
             return True
-        if msg.get_signed():
-            self._signing.signed += 1
-            return True
-        badly_signed = carries_signature(msg)
-        if badly_signed:
-            self._signing.badly_signed_refused += 1
-        else:
-            self._signing.unsigned_refused += 1
-        told = (client, msg.get_type())
-        if told not in self._refusal_told:
-            if len(self._refusal_told) > 16 * self._settings.max_clients:
-                self._refusal_told.clear()  # bounded: forgotten clients may be told again
-            self._refusal_told.add(told)
-            what = (
-                f"{msg.get_type()} with a bad signature"
-                if badly_signed
-                else f"unsigned {msg.get_type()}"
-            )
-            log.warning(
-                "refusing %s from MAVLink client %s: signing is on (counted in stats)",
-                what,
-                client.name,
-            )
-            self.text(MAV_SEVERITY_WARNING, f"Refused {what}: signing is on", client)
-        return False
+        allowed, tell = self._signing.check(client, msg)
+        if tell is not None:
+            self.text(MAV_SEVERITY_WARNING, tell, client)
+        return allowed
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         return commands.addressed_to_us(

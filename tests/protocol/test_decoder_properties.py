@@ -134,3 +134,17 @@ def test_arbitrary_bytes_never_raise_and_every_byte_is_counted(
     check_counters(decoder)
     assert decoder.pending_bytes == 0
     assert decoder.stats.bytes_received == len(data)
+
+
+def test_a_frame_whose_delimiter_went_with_the_frames_after_it_is_still_intact() -> None:
+    """Found by the property above: a truncation from a frame's delimiter to just before a
+    later frame's delimiter leaves the first frame's bytes ended by a delimiter, which is the
+    frame intact; the model and the decoder agree on it."""
+    frames = binary_frames(random.Random(3), 3)
+    first, _, third = (bytes(f.wire) for f in frames)
+    data = first[:-1] + third[-1:]
+    got = [plain(r) for r in decode_all(FrameDecoder("binary"), data, [1])]
+    stream = build(frames, [])
+    stream.data[:] = data
+    assert intact_frames(stream, frames, 0x00) == [0]
+    assert got == [plain(frames[0].record)]

@@ -3,9 +3,9 @@
 A stream is built from valid frames, then damaged by corruption operations (random bytes, bit
 flips, truncations, splices, duplicated pieces). Every byte carries its origin: the index of
 the valid frame and the byte within it, or ``None`` for a byte the fuzzer inserted. The
-reference model (``intact_frames``) reads only the stream and the origins, never the decoder: a
-frame is intact where its own delimiter survives, preceded by exactly its wire bytes, right after
-a delimiter (or at the start of the stream).
+reference model (``intact_frames``) reads only the stream, never the decoder: a frame is intact
+where the bytes between two delimiters (or the start of the stream and a delimiter) are exactly
+its wire bytes.
 """
 
 from __future__ import annotations
@@ -151,25 +151,25 @@ def _apply(s: TaggedStream, op: Op) -> None:
 def intact_frames(stream: TaggedStream, frames: Sequence[ValidFrame], delim: int) -> list[int]:
     """Indices (into ``frames``) of the frames that survive intact, in stream order.
 
-    A frame survives where its own delimiter is still in the stream (the byte's origin is that
-    frame's last byte), the bytes before it are exactly the frame's wire bytes, and a delimiter
-    (or the start of the stream) comes right before them. Values decide, not origins, for the
-    rest: a splice that joins two frames where their bytes agree leaves a frame intact.
+    A frame survives where the bytes between two delimiters (or the start of the stream and a
+    delimiter) are exactly its wire bytes, its own delimiter included. Values decide, not
+    origins: a truncation that takes a frame's delimiter together with whole frames after it,
+    up to the last one's delimiter, leaves the first frame intact, ended by that delimiter, and
+    a splice that joins two frames where their bytes agree leaves a frame intact too. (Neither
+    wire format has its delimiter inside a frame: COBS removes every 0x00, and a text line has
+    no newline inside.)
     """
+    by_wire = {bytes(frame.wire): index for index, frame in enumerate(frames)}
     found = []
-    data, origins = stream.data, stream.origins
-    for j, origin in enumerate(origins):
-        if origin is None or data[j] != delim:
+    data = bytes(stream.data)
+    start = 0
+    for j, byte in enumerate(data):
+        if byte != delim:
             continue
-        index, k = origin
-        wire = frames[index].wire
-        if k != len(wire) - 1:
-            continue
-        start = j + 1 - len(wire)
-        if start < 0 or data[start : j + 1] != wire:
-            continue
-        if start == 0 or data[start - 1] == delim:
+        index = by_wire.get(data[start : j + 1])
+        if index is not None:
             found.append(index)
+        start = j + 1
     return found
 
 
