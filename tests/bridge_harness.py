@@ -200,3 +200,21 @@ def cli_bridge(folder: Path, port: int, *extra: str) -> Iterator[subprocess.Pope
         proc.terminate()
         _, err = proc.communicate(timeout=20)
         assert proc.returncode in (0, -15), err
+
+
+def raised_within(seconds: float, action: Callable[[], object]) -> BaseException | None:
+    """Run ``action`` in a thread; the exception it raised (None if none), failing the test if
+    it is still blocked after ``seconds`` (a FIFO opened or read without O_NONBLOCK)."""
+    found: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            action()
+        except BaseException as exc:
+            found.append(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(seconds)
+    assert not thread.is_alive(), "blocked (a FIFO waited on?)"
+    return found[0] if found else None

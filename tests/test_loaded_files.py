@@ -9,13 +9,12 @@ import os
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 import tracemalloc
 from pathlib import Path
 
 import pytest
-from bridge_harness import REPO
+from bridge_harness import REPO, raised_within
 
 from bridge.calibration.model import IDENTITY_CALIBRATION, CalibrationSet
 from bridge.calibration.store import CalibrationFileError, CalibrationHistory, load_history, save
@@ -35,23 +34,6 @@ LOADERS = {
 @pytest.fixture(params=sorted(LOADERS))
 def loader(request):
     return LOADERS[request.param]
-
-
-def _raises_within(seconds: float, action) -> BaseException:
-    found: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            action()
-        except BaseException as exc:
-            found.append(exc)
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
-    thread.join(seconds)
-    assert not thread.is_alive(), "the loader is blocked"
-    assert found, "the loader did not refuse the file"
-    return found[0]
 
 
 def test_a_file_that_is_not_utf8_names_the_file_and_the_offset(tmp_path: Path, loader) -> None:
@@ -105,7 +87,8 @@ def test_a_fifo_is_refused_not_waited_on(tmp_path: Path, loader) -> None:
     load, error, what = loader
     fifo = tmp_path / "fifo.toml"
     os.mkfifo(fifo)
-    exc = _raises_within(10.0, lambda: load(fifo))
+    exc = raised_within(10.0, lambda: load(fifo))
+    assert exc is not None, "the loader did not refuse the file"
     assert isinstance(exc, error)
     assert f"cannot read {what} {fifo}: it is a FIFO (named pipe)" in str(exc)
 

@@ -13,12 +13,11 @@ import os
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 from pathlib import Path
 
 import pytest
-from bridge_harness import REPO
+from bridge_harness import REPO, raised_within
 
 from bridge.recording import RecordingSettings, RunRecording
 from bridge.regular_files import NotARegularFile
@@ -210,23 +209,6 @@ class Quiet:
         pass
 
 
-def _within(seconds: float, action) -> BaseException | None:
-    """Run ``action`` in a thread; the exception it raised, failing if it is still blocked."""
-    found: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            action()
-        except BaseException as exc:
-            found.append(exc)
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
-    thread.join(seconds)
-    assert not thread.is_alive(), "blocked on the FIFO"
-    return found[0] if found else None
-
-
 @pytest.mark.parametrize("reader", [False, True], ids=["no-reader", "reader"])
 def test_a_fifo_where_a_recording_goes_is_refused_not_waited_on(
     tmp_path: Path, reader: bool
@@ -236,10 +218,10 @@ def test_a_fifo_where_a_recording_goes_is_refused_not_waited_on(
     peer = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK) if reader else None
     try:
         writer = CaptureWriter(Quiet(), fifo)
-        exc = _within(10.0, writer.open)
+        exc = raised_within(10.0, writer.open)
         assert isinstance(exc, SourceError)
         assert str(fifo) in str(exc) and "FIFO" in str(exc)
-        exc = _within(10.0, lambda: TlogWriter(fifo, None))
+        exc = raised_within(10.0, lambda: TlogWriter(fifo, None))
         assert isinstance(exc, NotARegularFile) and "FIFO" in str(exc)
     finally:
         if peer is not None:
@@ -247,7 +229,7 @@ def test_a_fifo_where_a_recording_goes_is_refused_not_waited_on(
 
 
 def test_a_device_is_refused_before_it_is_written(tmp_path: Path) -> None:
-    exc = _within(10.0, lambda: TlogWriter(Path("/dev/null"), None))
+    exc = raised_within(10.0, lambda: TlogWriter(Path("/dev/null"), None))
     assert isinstance(exc, NotARegularFile)
     assert "/dev/null: it is a character device" in str(exc)
 
@@ -255,9 +237,9 @@ def test_a_device_is_refused_before_it_is_written(tmp_path: Path) -> None:
 def test_a_fifo_given_as_a_capture_to_replay_is_refused(tmp_path: Path) -> None:
     fifo = tmp_path / "in.capture"
     os.mkfifo(fifo)
-    exc = _within(10.0, CaptureSource(fifo).open)
+    exc = raised_within(10.0, CaptureSource(fifo).open)
     assert isinstance(exc, SourceError) and "FIFO" in str(exc) and str(fifo) in str(exc)
-    exc = _within(10.0, lambda: list(iter_tlog(fifo)))
+    exc = raised_within(10.0, lambda: list(iter_tlog(fifo)))
     assert isinstance(exc, NotARegularFile)
 
 
@@ -266,7 +248,7 @@ def test_a_run_file_name_taken_by_a_fifo_is_refused_in_the_run(tmp_path: Path) -
 
     recording = RunRecording(RecordingSettings(tmp_path), datetime(2026, 1, 2, 3, 4, 5))
     os.mkfifo(recording.tlog_path)  # made after the run was named
-    exc = _within(10.0, recording.open_tlog)
+    exc = raised_within(10.0, recording.open_tlog)
     assert isinstance(exc, OSError) and str(recording.tlog_path) in str(exc)
     assert recording.failed is None  # nothing was recorded, so nothing stopped
     assert not recording.capture_path.exists()
@@ -345,6 +327,6 @@ def test_record_given_a_fifo_says_what_it_is(tmp_path: Path) -> None:
 
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
-    exc = _within(10.0, lambda: RunRecording(RecordingSettings(fifo)))
+    exc = raised_within(10.0, lambda: RunRecording(RecordingSettings(fifo)))
     assert isinstance(exc, RecordingError)
     assert f"{fifo} is a FIFO (named pipe)" in str(exc) and "takes a folder" in str(exc)
