@@ -70,7 +70,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import hashlib
 import math
 import os
 import random
@@ -135,7 +134,8 @@ LATENCY_TARGET_S = 0.002
 GROWTH_TARGET_BYTES = 5 * 1024 * 1024
 GROWTH_FROM_SHARE = 0.10
 """Memory growth is measured from the end of this share of the feed to the end."""
-SIGNING_PASSPHRASE = "imu-bridge soak test"
+SIGNING_PASSPHRASE = "imu-bridge-soak-test"
+"""One word of printable ASCII, as MAVProxy's ``signing key PASSPHRASE`` takes it."""
 CLIENT_SYSTEM, CLIENT_COMPONENT = 255, 190
 HOSTILE_SYSTEM, HOSTILE_COMPONENT = 254, 191
 BRIDGE_SYSTEM, BRIDGE_COMPONENT = 1, 1
@@ -615,7 +615,9 @@ def write_key_file(path: Path, passphrase: str) -> bytes:
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "w", encoding="utf-8") as file:
         file.write(passphrase + "\n")
-    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+    from bridge.mavlink.signing import key_from_passphrase
+
+    return key_from_passphrase(passphrase)
 
 
 def proc_status_kb(pid: int, field_name: str) -> int | None:
