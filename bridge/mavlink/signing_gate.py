@@ -37,7 +37,7 @@ class SigningGate:
         self.key = key
         self._stats = SigningStats()
         self._next_link_id = 0
-        self._told: set[tuple[Any, str]] = set()
+        self._told: set[tuple[str, Any, str]] = set()
         self._told_limit = TOLD_PER_CLIENT * max_clients
 
     @classmethod
@@ -80,7 +80,9 @@ class SigningGate:
             self._stats.badly_signed_refused += 1
         else:
             self._stats.unsigned_refused += 1
-        told = (client, msg.get_type())
+        # By address, not by Client object: a sender that is not a client yet (its unsigned
+        # commands never make it one) comes as a new Client with every datagram.
+        told = (client.url, client.address, msg.get_type())
         if told in self._told:
             return False, None
         if len(self._told) >= self._told_limit:

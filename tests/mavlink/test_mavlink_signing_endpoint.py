@@ -179,3 +179,19 @@ def test_each_kind_of_refused_message_is_told_once(
         "Refused unsigned COMMAND_LONG: signing is on",
         "Refused unsigned PARAM_SET: signing is on",
     ]
+
+
+def test_a_stranger_flooding_unsigned_commands_is_told_once_and_never_joins(
+    signed_endpoint: Any, stations: Callable[..., Station]
+) -> None:
+    """A sender whose every packet is an unsigned command never becomes a client; it is told
+    once, not answered datagram by datagram (no amplification), and logged once."""
+    endpoint, port = signed_endpoint
+    stranger = stations(port)
+    for _ in range(20):
+        _reset(stranger)
+    poll_until(endpoint, lambda: endpoint.stats.signing.unsigned_refused == 20)
+    wait_kinds(stranger, "STATUSTEXT", 1)
+    wait_kinds(stranger, "STATUSTEXT", 2, timeout_s=0.3)  # nothing more comes
+    assert texts(stranger.received) == ["Refused unsigned COMMAND_LONG: signing is on"]
+    assert endpoint.stats.clients == 0
