@@ -50,10 +50,9 @@ faster than the host's the mapping follows the arrival times, which all frames o
 A RAW_IMU whose counts match no frame written intact is counted as "let in". Frames not matched
 within ``MATCH_WINDOW_S`` of being written count as not carried.
 
-What a speed-up does to RAW_IMU: the bridge schedules its streams on its own clock (the host's),
-so RAW_IMU at 1000 us carries at most one sample per host millisecond, about 1 / speedup of the
-samples. Loss is therefore judged on the bridge's own count of samples it processed (its summary
-line) beside the frames written intact; at ``--speedup 1`` RAW_IMU must carry every sample too.
+A stream asked for at the sample rate goes with every sample, whatever the speed-up, so loss is
+judged on RAW_IMU and on the bridge's own count of samples it processed (its summary line),
+beside the frames written intact.
 
 Table: samples in and out, frames lost, the bridge's counters (SYS_STATUS errors_comm,
 errors_count1..4 and drop_rate_comm, the last one received after the feed ended, and the summary
@@ -907,16 +906,14 @@ def percentile(ordered: Sequence[float], share: float) -> float:
     return ordered[rank - 1]
 
 
-def frames_lost(result: SoakResult) -> int | None:
-    """Valid frames that never came out: written intact but not counted by the bridge, or, at
-    real time or slower, not carried by a RAW_IMU either. None when the bridge printed no
-    summary (and RAW_IMU cannot tell under a speed-up)."""
+def frames_lost(result: SoakResult) -> int:
+    """Valid frames that never came out: written intact but not carried by a RAW_IMU, or not
+    counted by the bridge (when it printed its summary)."""
     intact = result.books.frames_intact
     by_raw_imu = intact - result.raw_imu_matched
     if result.summary is None:
-        return by_raw_imu if result.settings.speedup <= 1 else None
-    by_bridge = max(0, intact - result.summary.samples)
-    return max(by_bridge, by_raw_imu) if result.settings.speedup <= 1 else by_bridge
+        return by_raw_imu
+    return max(max(0, intact - result.summary.samples), by_raw_imu)
 
 
 def _verdict(ok: bool) -> str:
@@ -924,25 +921,20 @@ def _verdict(ok: bool) -> str:
 
 
 def table_rows(result: SoakResult) -> list[TableRow]:
-    b, s = result.books, result.settings
+    b = result.books
     rows = [
         TableRow("samples in (frames written intact)", f"{b.frames_intact}"),
         TableRow("samples out (RAW_IMU received)", f"{result.raw_imu_received}"),
     ]
     carried_share = result.raw_imu_matched / b.frames_intact if b.frames_intact else math.nan
-    expected_share = min(1.0, 1.0 / s.speedup)
     rows.append(
         TableRow(
             "RAW_IMU matched to a frame (share)",
             f"{result.raw_imu_matched} ({carried_share:.3f})",
-            f"~{expected_share:.3f} at {s.speedup:g}x",
         )
     )
     lost = frames_lost(result)
-    if lost is None:
-        rows.append(TableRow("valid frames lost", "?", "0", "not measured: no bridge summary line"))
-    else:
-        rows.append(TableRow("valid frames lost", f"{lost}", "0", _verdict(lost == 0)))
+    rows.append(TableRow("valid frames lost", f"{lost}", "0", _verdict(lost == 0)))
     rows.append(
         TableRow(
             "RAW_IMU not from an intact frame",
@@ -1090,12 +1082,6 @@ def format_report(result: SoakResult) -> str:
     warnings = result.bridge_warnings
     lines.append(f"bridge warnings logged: {len(warnings)}")
     lines.extend(f"  {w}" for w in warnings[:5])
-    if s.speedup > 1:
-        lines.append(
-            "note: under a speed-up RAW_IMU carries about 1 in "
-            f"{s.speedup:g} samples (streams run on the host clock); loss is judged on the "
-            "bridge's own sample count"
-        )
     judged = [r for r in rows if r.verdict in ("met", "MISSED")]
     missed = [r.quantity for r in judged if r.verdict == "MISSED"]
     unjudged = [r.quantity for r in rows if r.verdict.startswith("not measured")]
