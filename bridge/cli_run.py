@@ -444,7 +444,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                 pipeline.endpoint.attach_tlog(tlog)
                 log.info("%s", recording.describe())
             log.info("MAVLink out: %s", ", ".join(settings.endpoint.outputs))
-            with StatusReporter(pipeline, sys.stdout, enabled=not args.quiet):
+            operator = () if operator_port is None else (f"udpout:127.0.0.1:{operator_port}",)
+            with StatusReporter(
+                pipeline, sys.stdout, enabled=not args.quiet, internal_outputs=operator
+            ):
                 _run_until_stopped(pipeline, args.duration)
         except (SourceError, EndpointError, OSError) as exc:
             print(f"imu-bridge: {exc}", file=sys.stderr)

@@ -20,7 +20,7 @@ import math
 import shutil
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass
 from types import TracebackType
 from typing import TYPE_CHECKING, TextIO
@@ -55,10 +55,15 @@ class StatusSettings:
 DEFAULT_STATUS_SETTINGS = StatusSettings()
 
 
-def clients_seen(stats: EndpointStats) -> int:
+def clients_seen(stats: EndpointStats, internal: Collection[str] = ()) -> int:
     """MAVLink clients seen: the ground stations the endpoint serves now (a udpout output's
-    destination counts once it has sent a packet)."""
-    return sum(c.clients if c.packets_received > 0 else 0 for c in stats.connections)
+    destination counts once it has sent a packet), but for the ``internal`` outputs (the
+    bridge's own simulated operator)."""
+    return sum(
+        c.clients
+        for c in stats.connections
+        if c.packets_received > 0 and c.connection not in internal
+    )
 
 
 def estimator_state(estimate: Estimate | None) -> str:
@@ -120,9 +125,17 @@ class BridgeStatus:
 class StatusReader:
     """Reads a pipeline's counters; the sample rate is over the time since the last read."""
 
-    def __init__(self, pipeline: Pipeline, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        clock: Callable[[], float] = time.monotonic,
+        internal_outputs: Collection[str] = (),
+    ) -> None:
+        """``internal_outputs``: MAVLink outputs to the bridge's own helpers (the simulated
+        operator under ``--sim``), not counted as clients."""
         self._pipeline = pipeline
         self._clock = clock
+        self._internal = frozenset(internal_outputs)
         self._last_t = clock()
         self._last_samples = pipeline.stats.samples
 
@@ -135,7 +148,7 @@ class StatusReader:
         decoder = p.decoder.stats
         return BridgeStatus(
             samples_per_s=rate,
-            clients=clients_seen(p.endpoint.stats),
+            clients=clients_seen(p.endpoint.stats, self._internal),
             frames_corrupt=decoder.frames_corrupt,
             samples_lost=decoder.samples_lost,
             disconnects=p.stats.disconnects,
@@ -174,12 +187,13 @@ class StatusReporter:
         stream: TextIO,
         settings: StatusSettings = DEFAULT_STATUS_SETTINGS,
         enabled: bool = True,
+        internal_outputs: Collection[str] = (),
     ) -> None:
         self.settings = settings
         self.enabled = enabled
         self.terminal = stream.isatty()
         self._stream = stream
-        self._reader = StatusReader(pipeline)
+        self._reader = StatusReader(pipeline, internal_outputs=internal_outputs)
         self._lock = threading.RLock()
         self._shown = ""
         self._stop = threading.Event()

@@ -54,6 +54,7 @@ def test_clients_seen_are_the_ground_stations_heard_from() -> None:
     # a udpin output's clients are the ground stations it heard from lately.
     stats = EndpointStats((conn("udpout", 0, 1), conn("udpout2", 3, 1), conn("udpin", 9, 3)))
     assert clients_seen(stats) == 4
+    assert clients_seen(stats, internal={"udpout2"}) == 3  # the simulated operator's output
     assert clients_seen(EndpointStats(())) == 0
 
 
