@@ -195,3 +195,46 @@ def test_a_stranger_flooding_unsigned_commands_is_told_once_and_never_joins(
     wait_kinds(stranger, "STATUSTEXT", 2, timeout_s=0.3)  # nothing more comes
     assert texts(stranger.received) == ["Refused unsigned COMMAND_LONG: signing is on"]
     assert endpoint.stats.clients == 0
+
+
+def test_the_terminal_ui_client_signs_with_the_key_it_is_given(key_file: Path, clock: Any) -> None:
+    """``imu-bridge tui --signing-key``: the TUI's client signs what it sends, so a bridge with
+    signing on takes its reset; the same client without the key is refused."""
+    import time
+
+    from bridge.mavlink.signing import load_signing_key
+    from tui.client import MavlinkClient
+
+    for key, expect_reset in ((load_signing_key(key_file), True), (None, False)):
+        port = free_udp_port()
+        endpoint = MavlinkEndpoint(
+            EndpointSettings(outputs=(f"udpout:127.0.0.1:{port}",), signing_key_file=str(key_file)),
+            clock=clock,
+        )
+        endpoint.open()
+        client = MavlinkClient(f"udpin:127.0.0.1:{port}", signing_key=key)
+        client.start()
+        try:
+            deadline = time.monotonic() + 10.0
+            while client.vehicle is None:
+                assert time.monotonic() < deadline, "no bridge heartbeat at the client"
+                clock.now_s += 1.0
+                endpoint.tick()
+                endpoint.poll()
+                time.sleep(0.01)
+            assert client.request_reset()
+            requests: list[Any] = []
+
+            def refused() -> int:
+                signing = endpoint.stats.signing
+                assert signing is not None
+                return signing.refused
+
+            while not requests and refused() == 0:
+                assert time.monotonic() < deadline, "the reset never arrived"
+                requests.extend(r for r in endpoint.poll() if isinstance(r, ResetEstimator))
+                time.sleep(0.005)
+            assert bool(requests) is expect_reset
+        finally:
+            client.close()
+            endpoint.close()
