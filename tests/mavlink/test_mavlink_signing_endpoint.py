@@ -197,6 +197,12 @@ def test_a_stranger_flooding_unsigned_commands_is_told_once_and_never_joins(
     assert endpoint.stats.clients == 0
 
 
+def _refused(endpoint: MavlinkEndpoint) -> int:
+    signing = endpoint.stats.signing
+    assert signing is not None
+    return signing.refused
+
+
 def test_the_terminal_ui_client_signs_with_the_key_it_is_given(key_file: Path, clock: Any) -> None:
     """``imu-bridge tui --signing-key``: the TUI's client signs what it sends, so a bridge with
     signing on takes its reset; the same client without the key is refused."""
@@ -225,12 +231,7 @@ def test_the_terminal_ui_client_signs_with_the_key_it_is_given(key_file: Path, c
             assert client.request_reset()
             requests: list[Any] = []
 
-            def refused() -> int:
-                signing = endpoint.stats.signing
-                assert signing is not None
-                return signing.refused
-
-            while not requests and refused() == 0:
+            while not requests and _refused(endpoint) == 0:
                 assert time.monotonic() < deadline, "the reset never arrived"
                 requests.extend(r for r in endpoint.poll() if isinstance(r, ResetEstimator))
                 time.sleep(0.005)
