@@ -173,6 +173,10 @@ class SimulatedArduino:
         each stall."""
         self._decoder = FrameDecoder("binary")
         self._out = bytearray()
+        self._commands_waiting = True
+        """Whether the host may have written since the last read: the last wait saw the master
+        readable (or did not watch it). Reading only then keeps an idle wake-up free of a read
+        that fails, which is most of them in real time."""
 
     # ----------------------------------------------------------------- control (caller thread)
 
@@ -296,6 +300,8 @@ class SimulatedArduino:
             raise
 
     def _serve_requests(self) -> None:
+        if self._requests.empty():
+            return  # the usual case, checked without raising queue.Empty on every wake-up
         while True:
             try:
                 what, done = self._requests.get_nowait()
@@ -334,7 +340,7 @@ class SimulatedArduino:
             if now < self._boot_at_s:
                 return min(self._boot_at_s - now, _DETACHED_POLL_S)
             self._boot(now)
-        if attached:
+        if attached and self._commands_waiting:
             self._read_commands(pty)
         if self._imu is None:
             return _DETACHED_POLL_S
@@ -486,14 +492,17 @@ class SimulatedArduino:
         fds = [self._wake_r]
         wfds = []
         pty = self._pty
-        if pty is not None and pty.master is not None and self._attached:
-            fds.append(pty.master)
+        master = pty.master if pty is not None and self._attached else None
+        if master is not None:
+            fds.append(master)
             if self._out:
-                wfds.append(pty.master)
+                wfds.append(master)
         try:
             ready, _, _ = select.select(fds, wfds, [], max(0.0, timeout_s))
         except OSError:
+            self._commands_waiting = True
             return
+        self._commands_waiting = master is None or master in ready
         if self._wake_r in ready:
             with contextlib.suppress(BlockingIOError):
                 os.read(self._wake_r, 64)

@@ -40,14 +40,16 @@ class PtyDevice:
             # Not holding the slave lets the master see when a host opens or closes it (hang-up).
             os.close(slave)
         self.master: int | None = master
+        # One poller for the life of the pty: the hang-up check runs on every wake-up of the
+        # simulated board (up to 1000 a second), so it is one system call and no allocations.
+        self._poller = select.poll()
+        self._poller.register(master, select.POLLIN)
 
     def host_attached(self) -> bool:
         """True while some process has the slave open (the master's hang-up flag is clear)."""
         if self.master is None:
             return False
-        poller = select.poll()
-        poller.register(self.master, select.POLLIN)
-        return all(not events & select.POLLHUP for _, events in poller.poll(0))
+        return all(not events & select.POLLHUP for _, events in self._poller.poll(0))
 
     def write_some(self, data: bytes | bytearray) -> int | None:
         """Write as much of ``data`` as the pty buffer takes: the byte count (0 when full), or
