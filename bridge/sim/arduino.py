@@ -364,17 +364,19 @@ class SimulatedArduino:
         imu = self._imu
         assert imu is not None
         now = self._clock()
-        lag_s = now - (self._pace_zero_s + imu.time_s)
+        next_s = imu.time_s  # read once per sample: each read takes the device's lock
+        lag_s = now - (self._pace_zero_s + next_s)
         if lag_s > _MAX_LAG_S:
             self._counters.stalls += 1
             log.debug("simulated Arduino fell %.3f s behind; resuming from now", lag_s)
-            self._pace_zero_s = now - imu.time_s
-        while self._pace_zero_s + imu.time_s <= now:
+            self._pace_zero_s = now - next_s
+        while self._pace_zero_s + next_s <= now:
             self._emit_sample(attached)
+            next_s = imu.time_s
             if len(self._out) >= _FAST_BATCH_BYTES:
                 self._flush(pty, attached)  # a catch-up burst goes out as the pty takes it
         self._flush(pty, attached)
-        wait_s = max(0.0, self._pace_zero_s + imu.time_s - self._clock())
+        wait_s = max(0.0, self._pace_zero_s + next_s - self._clock())
         return wait_s if attached else min(wait_s, _DETACHED_POLL_S)
 
     def _emit_fast(self, pty: PtyDevice, attached: bool) -> float:
