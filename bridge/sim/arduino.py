@@ -173,10 +173,11 @@ class SimulatedArduino:
         each stall."""
         self._decoder = FrameDecoder("binary")
         self._out = bytearray()
-        self._commands_waiting = True
-        """Whether the host may have written since the last read: the last wait saw the master
-        readable (or did not watch it). Reading only then keeps an idle wake-up free of a read
-        that fails, which is most of them in real time."""
+        self._master_ready = True
+        """Whether the master may have news since the last look: the last wait saw it readable
+        (host bytes, or the hang-up of a host that closed the port) or did not watch it. Only
+        then are the hang-up flag and the host's bytes read, so an idle wake-up (most of them
+        in real time) makes no system call beyond its wait and its write."""
 
     # ----------------------------------------------------------------- control (caller thread)
 
@@ -268,6 +269,7 @@ class SimulatedArduino:
                 self._pty = None
                 raise SourceError(f"cannot create the simulator link {link}: {exc}") from exc
         self._attached = False
+        self._master_ready = True
         self._power_on()
 
     def _unplug(self) -> None:
@@ -324,7 +326,8 @@ class SimulatedArduino:
         pty = self._pty
         if pty is None:
             return 0.05
-        attached = pty.host_attached()
+        # While attached the wait watches the master, and a hang-up makes it readable.
+        attached = pty.host_attached() if self._master_ready else self._attached
         if attached != self._attached:
             self._attached = attached
             if attached:
@@ -340,7 +343,7 @@ class SimulatedArduino:
             if now < self._boot_at_s:
                 return min(self._boot_at_s - now, _DETACHED_POLL_S)
             self._boot(now)
-        if attached and self._commands_waiting:
+        if attached and self._master_ready:
             self._read_commands(pty)
         if self._imu is None:
             return _DETACHED_POLL_S
@@ -502,9 +505,9 @@ class SimulatedArduino:
         try:
             ready, _, _ = select.select(fds, wfds, [], max(0.0, timeout_s))
         except OSError:
-            self._commands_waiting = True
+            self._master_ready = True
             return
-        self._commands_waiting = master is None or master in ready
+        self._master_ready = master is None or master in ready
         if self._wake_r in ready:
             with contextlib.suppress(BlockingIOError):
                 os.read(self._wake_r, 64)
