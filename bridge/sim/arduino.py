@@ -173,6 +173,11 @@ class SimulatedArduino:
         each stall."""
         self._decoder = FrameDecoder("binary")
         self._out = bytearray()
+        self._master_ready = True
+        """Whether the master may have news since the last look: the last wait saw it readable
+        (host bytes, or the hang-up of a host that closed the port) or did not watch it. Only
+        then are the hang-up flag and the host's bytes read, so an idle wake-up (most of them
+        in real time) makes no system call beyond its wait and its write."""
 
     # ----------------------------------------------------------------- control (caller thread)
 
@@ -264,6 +269,7 @@ class SimulatedArduino:
                 self._pty = None
                 raise SourceError(f"cannot create the simulator link {link}: {exc}") from exc
         self._attached = False
+        self._master_ready = True
         self._power_on()
 
     def _unplug(self) -> None:
@@ -296,6 +302,8 @@ class SimulatedArduino:
             raise
 
     def _serve_requests(self) -> None:
+        if self._requests.empty():
+            return  # the usual case, checked without raising queue.Empty on every wake-up
         while True:
             try:
                 what, done = self._requests.get_nowait()
@@ -318,7 +326,8 @@ class SimulatedArduino:
         pty = self._pty
         if pty is None:
             return 0.05
-        attached = pty.host_attached()
+        # While attached the wait watches the master, and a hang-up makes it readable.
+        attached = pty.host_attached() if self._master_ready else self._attached
         if attached != self._attached:
             self._attached = attached
             if attached:
@@ -334,7 +343,7 @@ class SimulatedArduino:
             if now < self._boot_at_s:
                 return min(self._boot_at_s - now, _DETACHED_POLL_S)
             self._boot(now)
-        if attached:
+        if attached and self._master_ready:
             self._read_commands(pty)
         if self._imu is None:
             return _DETACHED_POLL_S
@@ -358,17 +367,19 @@ class SimulatedArduino:
         imu = self._imu
         assert imu is not None
         now = self._clock()
-        lag_s = now - (self._pace_zero_s + imu.time_s)
+        next_s = imu.time_s  # read once per sample: each read takes the device's lock
+        lag_s = now - (self._pace_zero_s + next_s)
         if lag_s > _MAX_LAG_S:
             self._counters.stalls += 1
             log.debug("simulated Arduino fell %.3f s behind; resuming from now", lag_s)
-            self._pace_zero_s = now - imu.time_s
-        while self._pace_zero_s + imu.time_s <= now:
+            self._pace_zero_s = now - next_s
+        while self._pace_zero_s + next_s <= now:
             self._emit_sample(attached)
+            next_s = imu.time_s
             if len(self._out) >= _FAST_BATCH_BYTES:
                 self._flush(pty, attached)  # a catch-up burst goes out as the pty takes it
         self._flush(pty, attached)
-        wait_s = max(0.0, self._pace_zero_s + imu.time_s - self._clock())
+        wait_s = max(0.0, self._pace_zero_s + next_s - self._clock())
         return wait_s if attached else min(wait_s, _DETACHED_POLL_S)
 
     def _emit_fast(self, pty: PtyDevice, attached: bool) -> float:
@@ -486,14 +497,17 @@ class SimulatedArduino:
         fds = [self._wake_r]
         wfds = []
         pty = self._pty
-        if pty is not None and pty.master is not None and self._attached:
-            fds.append(pty.master)
+        master = pty.master if pty is not None and self._attached else None
+        if master is not None:
+            fds.append(master)
             if self._out:
-                wfds.append(pty.master)
+                wfds.append(master)
         try:
             ready, _, _ = select.select(fds, wfds, [], max(0.0, timeout_s))
         except OSError:
+            self._master_ready = True
             return
+        self._master_ready = master is None or master in ready
         if self._wake_r in ready:
             with contextlib.suppress(BlockingIOError):
                 os.read(self._wake_r, 64)
