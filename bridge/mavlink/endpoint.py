@@ -284,8 +284,11 @@ class MavlinkEndpoint:
         built: dict[tuple[int, bool], Any] = {}
         for link in self._clients():
             schedule = link.schedule
+            due = schedule.due_ids(now_s, sample_driven=True)
+            if not due and not changed:
+                continue  # most samples: nothing due on this client
             for msg_id, mag_flagged, build in _SAMPLE_PLAN:
-                if not schedule.due(msg_id, now_s) and not (
+                if msg_id not in due and not (
                     changed and msg_id in changed and schedule.interval_s(msg_id) is not None
                 ):
                     continue
@@ -312,8 +315,11 @@ class MavlinkEndpoint:
         built: dict[int, Any] = {}
         clients = self._clients()
         for client in clients:
+            due = client.schedule.due_ids(now_s, sample_driven=False)
+            if not due:
+                continue
             for row in registry.CLOCK_ROWS:
-                if not client.schedule.due(row.msg_id, now_s):
+                if row.msg_id not in due:
                     continue
                 msg = built.get(row.msg_id, _MISSING)
                 if msg is _MISSING:

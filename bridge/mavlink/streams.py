@@ -13,6 +13,12 @@ stamps still pick the nearest sample. Sample-driven intervals are clamped to the
 the device cannot be sampled faster than it runs. Clock-driven intervals are clamped to
 ``min_clock_interval_s`` (``EndpointSettings.clock_stream_max_hz``): ``tick`` runs at about that
 rate, and a request for 1 us of HEARTBEAT must not cost more than that.
+
+Most samples send nothing (50 Hz streams from 1 kHz samples): ``due_ids`` keeps, per group
+(sample-driven, clock-driven), the window of times in which no stream of the group can be due,
+and answers from it without looking at any stream. The window is the intersection of each
+stream's "not due" range, narrowed by ``_QUIET_MARGIN_S`` on both sides, so float round-off
+never skips a due stream: near a window's edge every stream is asked exactly as ``due`` asks.
 """
 
 from __future__ import annotations
@@ -34,6 +40,13 @@ MSG_ODOMETRY = mavlink2.MAVLINK_MSG_ID_ODOMETRY
 
 _EPSILON_S = 1e-9
 """Tolerance for float round-off when the sample period is not known."""
+
+_QUIET_MARGIN_S = 1e-6
+"""How much the quiet window is narrowed on each side (s): far above the round-off of a
+difference of stream times (1e-10 s after days of running), far below a sample period."""
+
+_NEVER_QUIET = (math.inf, -math.inf)
+"""An empty quiet window: every stream of the group is asked at the next check."""
 
 
 @dataclass
@@ -77,6 +90,14 @@ class StreamSchedule:
             )
         self._sample_period_s = sample_period_s
         self._min_clock_interval_s = min_clock_interval_s
+        self._group_ids: dict[bool, tuple[int, ...]] = {
+            group: tuple(i for i, st in self._streams.items() if st.sample_driven is group)
+            for group in (True, False)
+        }
+        """Ids of the sample-driven (True) and clock-driven (False) streams, in the order of
+        ``default_rates_hz``."""
+        self._quiet: dict[bool, tuple[float, float]] = {True: _NEVER_QUIET, False: _NEVER_QUIET}
+        """Per group, [start, end) in s of the times at which none of its streams is due."""
 
     def knows(self, msg_id: int) -> bool:
         return msg_id in self._streams
@@ -92,6 +113,7 @@ class StreamSchedule:
                 f"sample period must be a positive number of seconds, got {period_s!r}"
             )
         self._sample_period_s = period_s
+        self._invalidate()
 
     def interval_s(self, msg_id: int) -> float | None:
         """The interval actually used (after clamping), or None when the stream is stopped."""
@@ -124,6 +146,7 @@ class StreamSchedule:
         state = self._streams[msg_id]
         state.requested_interval_s = interval_s
         state.next_due_s = None
+        self._invalidate()
 
     def reset_to_default(self, msg_id: int) -> None:
         self.set_interval(msg_id, self._streams[msg_id].default_interval_s)
@@ -142,6 +165,7 @@ class StreamSchedule:
             if at_default and state.requested_interval_s != interval:
                 state.requested_interval_s = interval
                 state.next_due_s = None
+                self._invalidate()
 
     def set_group_rate(self, msg_ids: Iterable[int], rate_hz: float | None) -> None:
         """REQUEST_DATA_STREAM semantics: a rate in Hz, 0 to stop, None for the defaults."""
@@ -153,8 +177,51 @@ class StreamSchedule:
             else:
                 self.set_interval(msg_id, interval_from_rate(rate_hz))
 
+    def due_ids(self, now_s: float, sample_driven: bool) -> tuple[int, ...]:
+        """The sample-driven (or clock-driven) ids due at ``now_s``, in the order of
+        ``default_rates_hz``; advances their due times. The same answer as asking ``due`` of
+        each, without asking any while ``now_s`` is inside the group's quiet window."""
+        start_s, end_s = self._quiet[sample_driven]
+        if start_s <= now_s < end_s:
+            return ()
+        due = tuple(i for i in self._group_ids[sample_driven] if self._due(i, now_s))
+        self._quiet[sample_driven] = self._quiet_window(sample_driven)
+        return due
+
+    def _quiet_window(self, sample_driven: bool) -> tuple[float, float]:
+        """[start, end) in s in which no stream of the group is due, given the due times now.
+
+        A stream is not due while ``tolerance < next_due - now <= interval + tolerance`` (see
+        ``_due``), i.e. for ``now`` in [next_due - interval - tolerance, next_due - tolerance);
+        one never checked, or sent with every sample, is due at any time."""
+        start_s, end_s = -math.inf, math.inf
+        for msg_id in self._group_ids[sample_driven]:
+            interval = self.interval_s(msg_id)
+            if interval is None:
+                continue  # stopped: never due
+            next_due_s = self._streams[msg_id].next_due_s
+            if next_due_s is None:
+                return _NEVER_QUIET
+            tolerance = _EPSILON_S
+            if sample_driven and self._sample_period_s is not None:
+                tolerance = 0.5 * self._sample_period_s
+                if interval <= self._sample_period_s + _EPSILON_S:
+                    return _NEVER_QUIET
+            start_s = max(start_s, next_due_s - interval - tolerance)
+            end_s = min(end_s, next_due_s - tolerance)
+        return start_s + _QUIET_MARGIN_S, end_s - _QUIET_MARGIN_S
+
+    def _invalidate(self) -> None:
+        """An interval, due time or the sample period changed: ask every stream next time."""
+        self._quiet[True] = _NEVER_QUIET
+        self._quiet[False] = _NEVER_QUIET
+
     def due(self, msg_id: int, now_s: float) -> bool:
         """True when ``msg_id`` should be sent at ``now_s``; advances its due time if so."""
+        self._quiet[self._streams[msg_id].sample_driven] = _NEVER_QUIET
+        return self._due(msg_id, now_s)
+
+    def _due(self, msg_id: int, now_s: float) -> bool:
         state = self._streams[msg_id]
         interval = self.interval_s(msg_id)
         if interval is None:

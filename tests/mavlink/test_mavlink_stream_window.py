@@ -1,0 +1,83 @@
+"""``StreamSchedule.due_ids`` (the quiet window that skips samples on which nothing is due)
+against the obvious reference: asking ``due`` of every stream at every check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bridge.mavlink.registry import CLOCK_ROWS, SAMPLE_DRIVEN, SAMPLE_ROWS
+from bridge.mavlink.streams import StreamSchedule
+
+RATES_HZ = {row.msg_id: 50.0 for row in SAMPLE_ROWS} | {row.msg_id: 1.0 for row in CLOCK_ROWS}
+SAMPLE_IDS = tuple(row.msg_id for row in SAMPLE_ROWS)
+CLOCK_IDS = tuple(row.msg_id for row in CLOCK_ROWS)
+
+
+def mixed_rates() -> dict[int, float]:
+    """Every-sample, fast, slow and stopped streams side by side."""
+    rates = dict(RATES_HZ)
+    chosen = (1000.0, 200.0, 50.0, 33.0, 10.0, 0.0, 1.0, 7.0)
+    for msg_id, rate_hz in zip(SAMPLE_IDS, chosen, strict=True):
+        rates[msg_id] = rate_hz
+    return rates
+
+
+def sample_times(rng: np.random.Generator, rate_hz: float, count: int) -> list[float]:
+    """Sample stamps at ``rate_hz`` with jitter, gaps and the clock going back twice."""
+    period_s = 1.0 / rate_hz
+    times, t = [], 0.0
+    for k in range(count):
+        t += period_s * (1.0 + rng.uniform(-0.45, 0.45))
+        if k % 997 == 500:
+            t += rng.uniform(0.05, 2.0)  # a gap in the samples
+        if k % 1499 == 1000:
+            t -= rng.uniform(0.5, 3.0)  # a restarted replay
+        times.append(t)
+    return times
+
+
+def changes(rng: np.random.Generator, count: int) -> dict[int, tuple[int, float | None]]:
+    """At some checks, a ground station's new interval for one stream (None: stopped)."""
+    out: dict[int, tuple[int, float | None]] = {}
+    ids = SAMPLE_IDS + CLOCK_IDS
+    for k in rng.choice(count, size=20, replace=False):
+        interval = None if rng.random() < 0.2 else float(rng.choice([0.001, 0.004, 0.02, 0.3]))
+        out[int(k)] = (int(rng.choice(ids)), interval)
+    return out
+
+
+@pytest.mark.parametrize("sample_rate_hz", [200.0, 1000.0])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_due_ids_send_what_asking_every_stream_sends(sample_rate_hz: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    count = 6000
+    times = sample_times(rng, sample_rate_hz, count)
+    changed = changes(rng, count)
+    period_s = 1.0 / sample_rate_hz
+    fast = StreamSchedule(mixed_rates(), period_s, min_clock_interval_s=0.02)
+    slow = StreamSchedule(mixed_rates(), period_s, min_clock_interval_s=0.02)
+    sent = 0
+    for k, now_s in enumerate(times):
+        if k in changed:
+            msg_id, interval = changed[k]
+            fast.set_interval(msg_id, interval)
+            slow.set_interval(msg_id, interval)
+        if k == count // 2:
+            fast.set_sample_period(0.5 * period_s)
+            slow.set_sample_period(0.5 * period_s)
+        for group, ids in ((True, SAMPLE_IDS), (False, CLOCK_IDS)):
+            expected = tuple(i for i in ids if slow.due(i, now_s))
+            assert fast.due_ids(now_s, sample_driven=group) == expected, (k, now_s)
+            sent += len(expected)
+    assert sent > count  # the streams did go out
+
+
+def test_a_new_interval_is_due_at_the_next_check() -> None:
+    schedule = StreamSchedule(RATES_HZ, 0.005)
+    attitude = SAMPLE_IDS[3]
+    assert set(schedule.due_ids(0.0, sample_driven=True)) == SAMPLE_DRIVEN
+    assert schedule.due_ids(0.005, sample_driven=True) == ()
+    schedule.set_interval(attitude, 0.005)
+    assert schedule.due_ids(0.005, sample_driven=True) == (attitude,)
+    assert schedule.due_ids(0.010, sample_driven=True) == (attitude,)
