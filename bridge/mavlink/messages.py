@@ -57,9 +57,17 @@ def f32(value: float) -> float:
         x = float(value)
     except (TypeError, ValueError, OverflowError):
         return math.nan
-    if math.isfinite(x) and -FLOAT32_MAX <= x <= FLOAT32_MAX:
+    if -FLOAT32_MAX <= x <= FLOAT32_MAX:  # False for NaN and the infinities too
         return x
     return math.nan
+
+
+def _first(values: np.ndarray | Sequence[float], count: int) -> Sequence[float]:
+    """The first ``count`` values as Python numbers: one ``tolist`` instead of a NumPy scalar
+    per element, which costs more than the field it fills (the builders run per message)."""
+    if isinstance(values, np.ndarray):
+        return values[:count].tolist()
+    return values[:count]
 
 
 def saturate_int16(value: float) -> int:
@@ -125,14 +133,16 @@ def raw_imu(sample: ImuSample) -> mavlink2.MAVLink_raw_imu_message | None:
 def _vec3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float, float]:
     if values is None:
         return (0.0, 0.0, 0.0)
-    return (f32(values[0]), f32(values[1]), f32(values[2]))
+    a, b, c = _first(values, 3)
+    return (f32(a), f32(b), f32(c))
 
 
 def _floats3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float, float]:
     """Three values as floats, infinities and huge values kept (an int16 field saturates)."""
     if values is None:
         return (0.0, 0.0, 0.0)
-    return (float(values[0]), float(values[1]), float(values[2]))
+    a, b, c = _first(values, 3)
+    return (float(a), float(b), float(c))
 
 
 def scaled_imu(sample: ImuSample, mag_ut: np.ndarray | None) -> mavlink2.MAVLink_scaled_imu_message:
@@ -215,7 +225,7 @@ def attitude_quaternion(
     time_s: float, estimate: Estimate
 ) -> mavlink2.MAVLink_attitude_quaternion_message:
     """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z; repr_offset_q all zero ("not supported")."""
-    w, x, y, z = (f32(v) for v in estimate.quaternion[:4])
+    w, x, y, z = (f32(v) for v in _first(estimate.quaternion, 4))
     p, q, r = _vec3(estimate.rates_rads)
     return mavlink2.MAVLink_attitude_quaternion_message(
         time_boot_ms=time_boot_ms(time_s),
@@ -247,7 +257,8 @@ def covariance_triangle(matrix: np.ndarray) -> list[float]:
     m = np.asarray(matrix, dtype=float)
     if m.shape != (6, 6):
         raise ValueError(f"a 6x6 covariance matrix was expected, got shape {m.shape}")
-    return [f32(m[i, j]) for i in range(6) for j in range(i, 6)]
+    rows = m.tolist()
+    return [f32(rows[i][j]) for i in range(6) for j in range(i, 6)]
 
 
 def _covariance3(cov: np.ndarray | None, what: str) -> np.ndarray | None:
@@ -300,7 +311,7 @@ def odometry(
         r = quat.to_matrix(q)
         x, y, z = _vec3(estimate.position_m)
         v_ned = np.array(_vec3(estimate.velocity_mps))
-        vx, vy, vz = (f32(v) for v in r.T @ v_ned)
+        vx, vy, vz = (f32(v) for v in (r.T @ v_ned).tolist())
         p, qr, rr = _vec3(estimate.rates_rads)
 
         pose = np.full((6, 6), math.nan)
@@ -323,7 +334,7 @@ def odometry(
         x=x,
         y=y,
         z=z,
-        q=[f32(v) for v in q],
+        q=[f32(v) for v in q.tolist()],
         vx=vx,
         vy=vy,
         vz=vz,
