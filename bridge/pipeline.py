@@ -79,6 +79,12 @@ class PipelineStats:
     last_sample_s: float = -math.inf
 
 
+def _all_finite(values: np.ndarray) -> bool:
+    """No NaN or infinity in ``values``: ``np.isfinite(values).all()`` for a three-vector,
+    at a fifth of its cost (it runs twice per sample)."""
+    return all(map(math.isfinite, values.ravel().tolist()))
+
+
 class Pipeline:
     """Runs the bridge on one byte source until stopped or the duration is over."""
 
@@ -250,7 +256,7 @@ class Pipeline:
             self.stats.mag_samples += 1
         if raw.time_us is None and self.stats.samples % TEXT_RATE_CHECK_SAMPLES == 0:
             self._follow_measured_rate()
-        if not (np.isfinite(sample.gyro_rads).all() and np.isfinite(sample.accel_mps2).all()):
+        if not (_all_finite(sample.gyro_rads) and _all_finite(sample.accel_mps2)):
             self.stats.samples_invalid += 1
             self.stats.last_sample_s = raw.arrival_s  # the device is not silent
             now = self.clock()
