@@ -63,11 +63,12 @@ from types import MappingProxyType
 import numpy as np
 
 from bridge import quaternion as Q
-from bridge.fusion.base import assemble_estimate, floats3, with_overrides
+from bridge.fusion.base import floats3, with_overrides
 from bridge.fusion.ekf_compass import CompassUpdate
 from bridge.fusion.ekf_gravity import GravityUpdate
 from bridge.fusion.ekf_rest import RestUpdate
 from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
+from bridge.fusion.ekf_snapshot import CovarianceSnapshot, ekf_flags
 from bridge.fusion.ekf_state import COUNTER_NAMES, ERROR_STATE_SIZE, EkfCoefficients, EkfState
 from bridge.fusion.field_reference import FieldReference
 from bridge.fusion.rest import RestDetector
@@ -129,6 +130,7 @@ class EkfEstimator:
         self._gravity = GravityUpdate(settings, self._coef, self._field)
         self._rest_updates = RestUpdate(settings, self._coef, self._rest)
         self._compass = CompassUpdate(settings, self._field)
+        self._covariances = CovarianceSnapshot()
         self._bind(EkfState.initial(settings, dict.fromkeys(COUNTER_NAMES, 0)))
 
     # ------------------------------------------------------------------------------ state
@@ -136,6 +138,7 @@ class EkfEstimator:
     def _bind(self, state: EkfState) -> None:
         """Make ``state`` the live state, the sub-objects' included."""
         self._state = state
+        self._covariances.invalidate()
         self._rest.state = state.rest
         self._field.state = state.magnetic_field
 
@@ -322,6 +325,7 @@ class EkfEstimator:
             [cfg.initial_tilt_std_rad**2, cfg.initial_tilt_std_rad**2, heading_std**2]
         )
         st.initialised = True
+        self._covariances.invalidate()
 
     # ------------------------------------------------------------------------ corrections
 
@@ -346,6 +350,7 @@ class EkfEstimator:
         self._apply_correction(dx)
         st.quaternion_at_last_correction = st.quaternion
         self._rest_updates.position_update(st, t)
+        self._covariances.invalidate()
         st.interval_rotation_integral_s = [0.0] * 9
         st.interval_rate_rotation_integral_rad = [0.0] * 9
         st.interval_s = 0.0
@@ -470,24 +475,26 @@ class EkfEstimator:
     @property
     def flags(self) -> EstimatorFlags:
         """INITIALISED, HEADING_FROM_MAG (a compass reading anchors yaw), AT_REST,
-        MAG_DISTURBED."""
-        st = self._state
-        f = EstimatorFlags.NONE
-        if st.initialised:
-            f |= EstimatorFlags.INITIALISED
-        if st.heading_initialised and st.mag_seen:
-            f |= EstimatorFlags.HEADING_FROM_MAG
-        if self._rest.at_rest:
-            f |= EstimatorFlags.AT_REST
-        if self._field.disturbed:
-            f |= EstimatorFlags.MAG_DISTURBED
-        return f
+        MAG_DISTURBED. Cheap (a few attribute reads and one table look-up), so a caller may
+        read it every sample to see the bits change without taking a whole ``estimate``."""
+        return ekf_flags(self._state)
 
     def estimate(self, time_s: float) -> Estimate:
-        return assemble_estimate(
-            self,
-            time_s,
-            attitude_covariance=self.attitude_covariance,
-            velocity_covariance=self.velocity_covariance,
-            position_covariance=self.position_covariance,
+        """The properties' values as one ``Estimate`` stamped ``time_s``, read straight from the
+        state; the covariances are built once per change (``ekf_snapshot``), copied per call."""
+        st = self._state
+        q = st.quaternion
+        attitude, velocity, position = self._covariances.matrices(st)
+        return Estimate(
+            time_s=time_s,
+            quaternion=np.array(q),
+            euler_rad=np.array(Q.to_euler(q)),
+            rates_rads=np.array(st.rates_rads),
+            velocity_mps=np.array(st.velocity_mps),
+            position_m=np.array(st.position_m),
+            mag_heading_rad=self.mag_heading,
+            attitude_covariance=attitude.copy(),
+            velocity_covariance=velocity.copy(),
+            position_covariance=position.copy(),
+            flags=ekf_flags(st),
         )

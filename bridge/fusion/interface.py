@@ -68,7 +68,11 @@ class Estimator(Protocol):
 
     @property
     def flags(self) -> EstimatorFlags:
-        """What the estimator knows about its own state (bits it does not model stay 0)."""
+        """What the estimator knows about its own state (bits it does not model stay 0).
+
+        Cheap enough to read after every ``update`` (well under a microsecond for the ``ekf``),
+        so a caller can watch the bits change without taking a whole ``estimate``; always equal
+        to the ``flags`` of an ``estimate`` taken at the same moment."""
 
     @property
     def counters(self) -> Mapping[str, int]:
@@ -78,7 +82,13 @@ class Estimator(Protocol):
         (dt not usable: ``1 / rate_hz`` used instead); the rest are its own."""
 
     def estimate(self, time_s: float) -> Estimate:
-        """A snapshot of the outputs above, stamped ``time_s`` (bridge clock), with ``flags``."""
+        """A snapshot of the outputs above, stamped ``time_s`` (bridge clock), with ``flags``.
+
+        The values are exactly those the properties give at that moment; the arrays are the
+        snapshot's own (writing to them changes neither the estimator nor another snapshot).
+        Nothing is computed ahead for it in ``update``, so a caller that publishes at a lower
+        rate than it updates should call it only when a message needs it, and read ``flags``
+        in between."""
 
     def get_state(self) -> Any:
         """A deep copy of the whole filter state (the estimator's own state dataclass, counters

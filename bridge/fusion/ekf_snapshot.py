@@ -1,0 +1,71 @@
+"""What the ``ekf``'s ``estimate()`` and ``flags`` need beyond reading the state: the flag bits
+by table look-up, and the snapshot's covariance matrices, built once per change.
+
+Both run every sample when the pipeline takes a snapshot per sample, so they avoid what costs
+there: or-ing ``IntFlag`` members (about 0.4 us each) and building the same 3x3 matrices again
+between corrections (the covariances change only at a correction, 25 Hz by default).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridge.fusion.ekf_state import EkfState
+from bridge.records import EstimatorFlags
+
+_INITIALISED = int(EstimatorFlags.INITIALISED)
+_HEADING_FROM_MAG = int(EstimatorFlags.HEADING_FROM_MAG)
+_AT_REST = int(EstimatorFlags.AT_REST)
+_MAG_DISTURBED = int(EstimatorFlags.MAG_DISTURBED)
+_FLAG_VALUES = tuple(
+    EstimatorFlags(bits)
+    for bits in range((_INITIALISED | _HEADING_FROM_MAG | _AT_REST | _MAG_DISTURBED) + 1)
+)
+"""Every combination of the ``ekf``'s flag bits, indexed by its int value."""
+
+
+def ekf_flags(st: EkfState) -> EstimatorFlags:
+    """INITIALISED, HEADING_FROM_MAG (a compass reading anchors yaw), AT_REST and
+    MAG_DISTURBED of the state ``st``."""
+    bits = 0
+    if st.initialised:
+        bits = _INITIALISED
+    if st.heading_initialised and st.mag_seen:
+        bits |= _HEADING_FROM_MAG
+    if st.rest.at_rest:
+        bits |= _AT_REST
+    if st.magnetic_field.disturbed:
+        bits |= _MAG_DISTURBED
+    return _FLAG_VALUES[bits]
+
+
+Covariances = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""(attitude rad^2, velocity (m/s)^2, position m^2), each 3x3."""
+
+
+class CovarianceSnapshot:
+    """The snapshot's covariance matrices, rebuilt only after ``invalidate``.
+
+    The estimator invalidates whenever the state's covariances may have changed (a correction,
+    initialisation, reset, ``set_state``); ``matrices`` hands out the cached ones, which the
+    caller copies before giving them away (they are not to be written to).
+    """
+
+    def __init__(self) -> None:
+        self._matrices: Covariances | None = None
+
+    def invalidate(self) -> None:
+        """The state's covariances changed: build the matrices afresh on the next request."""
+        self._matrices = None
+
+    def matrices(self, st: EkfState) -> Covariances:
+        """(attitude, velocity, position) covariances of ``st``, as the ``ekf``'s properties
+        give them: the attitude block of P and the shared per-axis variances on the diagonal."""
+        if self._matrices is None:
+            pv = st.position_velocity_covariance
+            self._matrices = (
+                st.covariance[:3, :3].copy(),
+                np.eye(3) * pv[2],
+                np.eye(3) * pv[0],
+            )
+        return self._matrices
