@@ -75,6 +75,13 @@ def floats3(v: object, label: str) -> list[float]:
     return out
 
 
+def all_finite(*values: float) -> bool:
+    """Every one of ``values`` is finite. A finite sum proves it in one step (an inf or NaN
+    anywhere makes the sum non-finite); only a non-finite sum, which may also be an overflow of
+    huge finite values, checks them one by one."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
 def assemble_estimate(
     est: Estimator,
     time_s: float,

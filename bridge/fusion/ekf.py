@@ -63,12 +63,12 @@ from types import MappingProxyType
 import numpy as np
 
 from bridge import quaternion as Q
-from bridge.fusion.base import floats3, with_overrides
+from bridge.fusion.base import all_finite, floats3, with_overrides
 from bridge.fusion.ekf_compass import CompassUpdate
 from bridge.fusion.ekf_gravity import GravityUpdate
 from bridge.fusion.ekf_rest import RestUpdate
 from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
-from bridge.fusion.ekf_snapshot import CovarianceSnapshot, ekf_flags
+from bridge.fusion.ekf_snapshot import CovarianceSnapshot, ekf_estimate, ekf_flags
 from bridge.fusion.ekf_state import COUNTER_NAMES, ERROR_STATE_SIZE, EkfCoefficients, EkfState
 from bridge.fusion.field_reference import FieldReference
 from bridge.fusion.rest import RestDetector
@@ -468,6 +468,11 @@ class EkfEstimator:
         return np.eye(3) * self._state.position_velocity_covariance[0]
 
     @property
+    def outputs_finite(self) -> bool:
+        st = self._state  # the Euler angles of a finite quaternion are finite
+        return all_finite(*st.quaternion, *st.rates_rads, *st.velocity_mps, *st.position_m)
+
+    @property
     def counters(self) -> Mapping[str, int]:
         """See the class docstring; a read-only copy."""
         return MappingProxyType(dict(self._state.counters))
@@ -480,21 +485,5 @@ class EkfEstimator:
         return ekf_flags(self._state)
 
     def estimate(self, time_s: float) -> Estimate:
-        """The properties' values as one ``Estimate`` stamped ``time_s``, read straight from the
-        state; the covariances are built once per change (``ekf_snapshot``), copied per call."""
-        st = self._state
-        q = st.quaternion
-        attitude, velocity, position = self._covariances.matrices(st)
-        return Estimate(
-            time_s=time_s,
-            quaternion=np.array(q),
-            euler_rad=np.array(Q.to_euler(q)),
-            rates_rads=np.array(st.rates_rads),
-            velocity_mps=np.array(st.velocity_mps),
-            position_m=np.array(st.position_m),
-            mag_heading_rad=self.mag_heading,
-            attitude_covariance=attitude.copy(),
-            velocity_covariance=velocity.copy(),
-            position_covariance=position.copy(),
-            flags=ekf_flags(st),
-        )
+        """The properties' values as one ``Estimate`` stamped ``time_s`` (``ekf_snapshot``)."""
+        return ekf_estimate(self._state, time_s, self.mag_heading, self._covariances)

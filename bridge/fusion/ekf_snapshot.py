@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from bridge import quaternion as Q
 from bridge.fusion.ekf_state import EkfState
-from bridge.records import EstimatorFlags
+from bridge.records import Estimate, EstimatorFlags
 
 _INITIALISED = int(EstimatorFlags.INITIALISED)
 _HEADING_FROM_MAG = int(EstimatorFlags.HEADING_FROM_MAG)
@@ -69,3 +70,25 @@ class CovarianceSnapshot:
                 np.eye(3) * pv[0],
             )
         return self._matrices
+
+
+def ekf_estimate(
+    st: EkfState, time_s: float, mag_heading_rad: float, covariances: CovarianceSnapshot
+) -> Estimate:
+    """The ``ekf``'s snapshot of ``st`` stamped ``time_s`` (bridge clock, s), read straight from
+    the state (the values its output properties give); every array is the snapshot's own."""
+    q = st.quaternion
+    attitude, velocity, position = covariances.matrices(st)
+    return Estimate(
+        time_s=time_s,
+        quaternion=np.array(q),
+        euler_rad=np.array(Q.to_euler(q)),
+        rates_rads=np.array(st.rates_rads),
+        velocity_mps=np.array(st.velocity_mps),
+        position_m=np.array(st.position_m),
+        mag_heading_rad=mag_heading_rad,
+        attitude_covariance=attitude.copy(),
+        velocity_covariance=velocity.copy(),
+        position_covariance=position.copy(),
+        flags=ekf_flags(st),
+    )

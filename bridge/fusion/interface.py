@@ -75,6 +75,12 @@ class Estimator(Protocol):
         to the ``flags`` of an ``estimate`` taken at the same moment."""
 
     @property
+    def outputs_finite(self) -> bool:
+        """The attitude, rates, velocity and position an ``estimate`` taken now would carry are
+        all finite (what the estimate guard checks), without building it: cheap enough to ask
+        after every ``update`` while ``estimate`` is taken only when a message needs it."""
+
+    @property
     def counters(self) -> Mapping[str, int]:
         """Bad-input and event counts since construction (``reset`` keeps them), by name; a
         read-only copy, so it can be kept and compared with a later one. Every estimator counts

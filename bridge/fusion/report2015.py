@@ -40,7 +40,7 @@ from typing import Literal
 
 import numpy as np
 
-from bridge.fusion.base import assemble_estimate, floats3, nominal_dt_s, with_overrides
+from bridge.fusion.base import all_finite, assemble_estimate, floats3, nominal_dt_s, with_overrides
 from bridge.fusion.scalar_kalman import AxisKalman, AxisKalmanState
 from bridge.fusion.tilt import magnetic_heading
 from bridge.quaternion import from_euler, wrap_angle
@@ -435,6 +435,10 @@ class Report2015Estimator:
         gravity, not used), ``bad_dt`` (dt not > 0 and finite, 1/rate_hz used instead); a
         read-only copy."""
         return MappingProxyType(dict(self._counters))
+
+    @property
+    def outputs_finite(self) -> bool:  # the quaternion of finite Euler angles is finite
+        return all_finite(*self._output_euler(), *self._rates, *self._vel, *self._pos)
 
     @property
     def flags(self) -> EstimatorFlags:
