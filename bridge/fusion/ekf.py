@@ -63,7 +63,7 @@ from types import MappingProxyType
 import numpy as np
 
 from bridge import quaternion as Q
-from bridge.fusion.base import all_finite, floats3, with_overrides
+from bridge.fusion.base import floats3, with_overrides
 from bridge.fusion.ekf_compass import CompassUpdate
 from bridge.fusion.ekf_gravity import GravityUpdate
 from bridge.fusion.ekf_rest import RestUpdate
@@ -71,6 +71,7 @@ from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
 from bridge.fusion.ekf_snapshot import CovarianceSnapshot, ekf_estimate, ekf_flags
 from bridge.fusion.ekf_state import COUNTER_NAMES, ERROR_STATE_SIZE, EkfCoefficients, EkfState
 from bridge.fusion.field_reference import FieldReference
+from bridge.fusion.per_sample import all_finite
 from bridge.fusion.rest import RestDetector
 from bridge.fusion.tilt import magnetic_heading
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, EstimatorFlags

@@ -12,17 +12,17 @@ import numpy as np
 
 from bridge import quaternion as Q
 from bridge.fusion.ekf_state import EkfState
+from bridge.fusion.per_sample import flag_table
 from bridge.records import Estimate, EstimatorFlags
 
-_INITIALISED = int(EstimatorFlags.INITIALISED)
-_HEADING_FROM_MAG = int(EstimatorFlags.HEADING_FROM_MAG)
-_AT_REST = int(EstimatorFlags.AT_REST)
-_MAG_DISTURBED = int(EstimatorFlags.MAG_DISTURBED)
-_FLAG_VALUES = tuple(
-    EstimatorFlags(bits)
-    for bits in range((_INITIALISED | _HEADING_FROM_MAG | _AT_REST | _MAG_DISTURBED) + 1)
+_FLAG_VALUES = flag_table(
+    EstimatorFlags.INITIALISED,
+    EstimatorFlags.HEADING_FROM_MAG,
+    EstimatorFlags.AT_REST,
+    EstimatorFlags.MAG_DISTURBED,
 )
-"""Every combination of the ``ekf``'s flag bits, indexed by its int value."""
+"""The ``ekf``'s flags by (initialised, heading from the compass, at rest, field disturbed) as
+bits 1, 2, 4, 8."""
 
 
 def ekf_flags(st: EkfState) -> EstimatorFlags:
@@ -30,13 +30,13 @@ def ekf_flags(st: EkfState) -> EstimatorFlags:
     MAG_DISTURBED of the state ``st``."""
     bits = 0
     if st.initialised:
-        bits = _INITIALISED
+        bits = 1
     if st.heading_initialised and st.mag_seen:
-        bits |= _HEADING_FROM_MAG
+        bits |= 2
     if st.rest.at_rest:
-        bits |= _AT_REST
+        bits |= 4
     if st.magnetic_field.disturbed:
-        bits |= _MAG_DISTURBED
+        bits |= 8
     return _FLAG_VALUES[bits]
 
 

@@ -40,7 +40,8 @@ from typing import Literal
 
 import numpy as np
 
-from bridge.fusion.base import all_finite, assemble_estimate, floats3, nominal_dt_s, with_overrides
+from bridge.fusion.base import assemble_estimate, floats3, nominal_dt_s, with_overrides
+from bridge.fusion.per_sample import all_finite, flag_table
 from bridge.fusion.scalar_kalman import AxisKalman, AxisKalmanState
 from bridge.fusion.tilt import magnetic_heading
 from bridge.quaternion import from_euler, wrap_angle
@@ -62,6 +63,11 @@ def _clamp_pitch(pitch: float) -> float:
     if -_PITCH_LIMIT_RAD < pitch < _PITCH_LIMIT_RAD:
         return pitch
     return math.copysign(_PITCH_LIMIT_RAD, pitch)
+
+
+_FLAGS = flag_table(
+    EstimatorFlags.INITIALISED, EstimatorFlags.HEADING_FROM_MAG, EstimatorFlags.YAW_RELATIVE
+)
 
 
 @dataclass(frozen=True)
@@ -444,14 +450,7 @@ class Report2015Estimator:
     def flags(self) -> EstimatorFlags:
         """INITIALISED (a sample was processed), HEADING_FROM_MAG (yaw is anchored to a
         magnetometer heading, not gyro-only), YAW_RELATIVE (yaw_reference "initial")."""
-        f = EstimatorFlags.NONE
-        if self._initialised:
-            f |= EstimatorFlags.INITIALISED
-        if self._yaw_from_mag:
-            f |= EstimatorFlags.HEADING_FROM_MAG
-        if self._relative_yaw:
-            f |= EstimatorFlags.YAW_RELATIVE
-        return f
+        return _FLAGS[self._initialised + 2 * self._yaw_from_mag + 4 * self._relative_yaw]
 
     def estimate(self, time_s: float) -> Estimate:
         """Snapshot stamped ``time_s``, with ``flags``."""

@@ -10,7 +10,6 @@ import pytest
 from fusion_data import DT_S, RATE_HZ, simulated_samples
 
 from bridge.estimate_guard import finite
-from bridge.fusion.base import all_finite
 from bridge.fusion.interface import Estimator, create_estimator, estimator_names
 
 CORRUPTIONS = {
@@ -54,11 +53,3 @@ def test_agrees_with_the_snapshot_on_every_sample_and_every_corruption(name: str
     for corrupt in CORRUPTIONS[name]:
         est.set_state(corrupt(good))
         assert est.outputs_finite == snapshot_finite(est) == False  # noqa: E712
-
-
-def test_all_finite_tells_overflow_from_non_finite_values():
-    assert all_finite(1e308, 1e308, -1.0)  # the sum overflows, every value is finite
-    assert all_finite()
-    assert not all_finite(1.0, math.nan)
-    assert not all_finite(math.inf, -math.inf)  # the sum is NaN
-    assert not all_finite(1e308, 1e308, math.inf)
