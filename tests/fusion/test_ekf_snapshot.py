@@ -4,12 +4,15 @@ obvious versions: the output properties one by one and the flag members or-ed to
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
+import pytest
 from fusion_data import DT_S, RATE_HZ, simulated_samples
 
 from bridge.fusion.base import assemble_estimate
 from bridge.fusion.ekf import EkfEstimator
+from bridge.offline_data import read_broad_npz
 from bridge.records import Estimate, EstimatorFlags
 
 ARRAY_FIELDS = (
@@ -95,3 +98,24 @@ def test_snapshots_follow_reset_and_set_state_and_own_their_arrays():
     est.update(*samples[0], DT_S)  # initialises: tilt and heading covariance set
     assert_same(est.estimate(4.0), reference_estimate(est, 4.0))
     assert est.estimate(4.0).attitude_covariance[0, 0] > 0.0
+
+
+BROAD = Path(__file__).resolve().parents[3] / "shared" / "data" / "broad"
+"""The BROAD trials beside the checkout, as bench/README.md describes (skipped when absent)."""
+
+
+@pytest.mark.skipif(not BROAD.is_dir(), reason=f"no BROAD data at {BROAD} (see bench/README.md)")
+@pytest.mark.parametrize(
+    "trial", ["07_undisturbed_fast_rotation_B", "29_disturbed_stationary_magnet_B"]
+)
+def test_estimate_equals_the_properties_on_broad_trials(trial: str):
+    path = BROAD / f"{trial}.npz"
+    if not path.exists():
+        pytest.skip(f"{path.name} is not in {BROAD}")
+    data = read_broad_npz(path)
+    est = EkfEstimator(rate_hz=data.rate_hz)
+    for i, s in enumerate(data.samples):
+        est.update(s.gyro_rads, s.accel_mps2, s.mag_ut, s.dt_s)
+        if i % 7 == 0:  # every correction phase and rest state, at a fraction of the cost
+            assert_same(est.estimate(s.time_s), reference_estimate(est, s.time_s))
+            assert est.flags == reference_flags(est)
