@@ -63,13 +63,15 @@ from types import MappingProxyType
 import numpy as np
 
 from bridge import quaternion as Q
-from bridge.fusion.base import assemble_estimate, floats3, with_overrides
+from bridge.fusion.base import floats3, with_overrides
 from bridge.fusion.ekf_compass import CompassUpdate
 from bridge.fusion.ekf_gravity import GravityUpdate
 from bridge.fusion.ekf_rest import RestUpdate
 from bridge.fusion.ekf_settings import DEFAULT_EKF_SETTINGS, EkfSettings
+from bridge.fusion.ekf_snapshot import CovarianceSnapshot, ekf_estimate, ekf_flags
 from bridge.fusion.ekf_state import COUNTER_NAMES, ERROR_STATE_SIZE, EkfCoefficients, EkfState
 from bridge.fusion.field_reference import FieldReference
+from bridge.fusion.per_sample import all_finite
 from bridge.fusion.rest import RestDetector
 from bridge.fusion.tilt import magnetic_heading
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, EstimatorFlags
@@ -129,6 +131,7 @@ class EkfEstimator:
         self._gravity = GravityUpdate(settings, self._coef, self._field)
         self._rest_updates = RestUpdate(settings, self._coef, self._rest)
         self._compass = CompassUpdate(settings, self._field)
+        self._covariances = CovarianceSnapshot()
         self._bind(EkfState.initial(settings, dict.fromkeys(COUNTER_NAMES, 0)))
 
     # ------------------------------------------------------------------------------ state
@@ -136,6 +139,7 @@ class EkfEstimator:
     def _bind(self, state: EkfState) -> None:
         """Make ``state`` the live state, the sub-objects' included."""
         self._state = state
+        self._covariances.invalidate()
         self._rest.state = state.rest
         self._field.state = state.magnetic_field
 
@@ -322,6 +326,7 @@ class EkfEstimator:
             [cfg.initial_tilt_std_rad**2, cfg.initial_tilt_std_rad**2, heading_std**2]
         )
         st.initialised = True
+        self._covariances.invalidate()
 
     # ------------------------------------------------------------------------ corrections
 
@@ -346,6 +351,7 @@ class EkfEstimator:
         self._apply_correction(dx)
         st.quaternion_at_last_correction = st.quaternion
         self._rest_updates.position_update(st, t)
+        self._covariances.invalidate()
         st.interval_rotation_integral_s = [0.0] * 9
         st.interval_rate_rotation_integral_rad = [0.0] * 9
         st.interval_s = 0.0
@@ -463,6 +469,11 @@ class EkfEstimator:
         return np.eye(3) * self._state.position_velocity_covariance[0]
 
     @property
+    def outputs_finite(self) -> bool:
+        st = self._state  # the Euler angles of a finite quaternion are finite
+        return all_finite(*st.quaternion, *st.rates_rads, *st.velocity_mps, *st.position_m)
+
+    @property
     def counters(self) -> Mapping[str, int]:
         """See the class docstring; a read-only copy."""
         return MappingProxyType(dict(self._state.counters))
@@ -470,24 +481,10 @@ class EkfEstimator:
     @property
     def flags(self) -> EstimatorFlags:
         """INITIALISED, HEADING_FROM_MAG (a compass reading anchors yaw), AT_REST,
-        MAG_DISTURBED."""
-        st = self._state
-        f = EstimatorFlags.NONE
-        if st.initialised:
-            f |= EstimatorFlags.INITIALISED
-        if st.heading_initialised and st.mag_seen:
-            f |= EstimatorFlags.HEADING_FROM_MAG
-        if self._rest.at_rest:
-            f |= EstimatorFlags.AT_REST
-        if self._field.disturbed:
-            f |= EstimatorFlags.MAG_DISTURBED
-        return f
+        MAG_DISTURBED. Cheap (a few attribute reads and one table look-up), so a caller may
+        read it every sample to see the bits change without taking a whole ``estimate``."""
+        return ekf_flags(self._state)
 
     def estimate(self, time_s: float) -> Estimate:
-        return assemble_estimate(
-            self,
-            time_s,
-            attitude_covariance=self.attitude_covariance,
-            velocity_covariance=self.velocity_covariance,
-            position_covariance=self.position_covariance,
-        )
+        """The properties' values as one ``Estimate`` stamped ``time_s`` (``ekf_snapshot``)."""
+        return ekf_estimate(self._state, time_s, self.mag_heading, self._covariances)
