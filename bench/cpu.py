@@ -1,0 +1,337 @@
+"""CPU share and latency of the bridge at 200 Hz and 1 kHz, against the targets for a small
+board (a Raspberry Pi Zero runs the bridge, the EKF and a ground link with room to spare).
+
+Run it from the repository root, with the package importable::
+
+    python3 bench/cpu.py                 # 60 s per measurement
+    python3 bench/cpu.py --seconds 15    # 15 s per measurement
+    python3 bench/cpu.py --short         # 2 s per measurement, a quick check
+
+What runs, one measurement after the other:
+
+- **Device over a pty, 200 Hz and 1 kHz**: the bridge as a user starts it, in its own process
+  (``python -m bridge.cli run --port <pty slave> --format binary --no-first-calibration
+  --out udpin:...``), fed by this process on the master side of a pty: INFO announcing the rate,
+  then the simulated MPU-9250's SAMPLE frames (``tumble`` scenario, seeded) on the device's
+  schedule, each frame its own write. A pymavlink client asks RAW_IMU at the sample rate
+  (``bench/soak.py``'s client, feed helpers and matching by the nine counts are reused).
+- **``imu-bridge run --sim`` at 200 Hz**: the bridge with its simulated Arduino (a thread of the
+  same process), so the process's CPU is the bridge and the simulator together.
+
+CPU share is the bridge process's user + system CPU time (/proc/PID/stat) over the wall time of
+the measuring window, as a percentage of one core; the window starts once the client is served
+and the first second of samples has gone through. Latency is from the last byte of a frame
+written to the pty to the UDP receive, in this process, of the RAW_IMU carrying its sample
+(``time.monotonic`` is one clock across processes; p50 and p99). This process also writes the
+frames, so a receive may wait for the frames due in the same turn: the latency is an upper bound.
+Each figure is printed beside its target with ``met`` or ``MISSED``. The machine's other load
+counts against the bridge: repeat on a quiet machine and take the best.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import select
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from soak import (
+    SCENARIO,
+    FrameMatcher,
+    GoodClient,
+    _stop,
+    _wait_ready,
+    bridge_command,
+    counts_key,
+    free_udp_port,
+    percentile,
+    proc_cpu_s,
+)
+
+from bridge.protocol.binary import encode_info, encode_sample
+from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
+from bridge.sim.pty_device import PtyDevice
+
+DEFAULT_SECONDS = 60.0
+SHORT_SECONDS = 2.0
+WARMUP_S = 1.0
+"""Samples flow this long before the measuring window opens: the INFO exchange and the first
+estimator rebuild for the device's rate are start-up, not the steady cost."""
+SIM_STARTUP_S = 3.0
+"""``run --sim``: the window opens this long after the bridge answered the client."""
+CPU_TARGET_PERCENT = 5.0
+LATENCY_P50_TARGET_S = 0.0005
+LATENCY_P99_TARGET_S = 0.002
+WRITE_TICK_S = 0.001
+"""Frames due are written at most every millisecond, as USB full speed delivers them."""
+
+
+@dataclass(frozen=True)
+class PtyMeasurement:
+    """One pty run: ``cpu_percent`` of one core over ``window_s``; RAW_IMU latencies of the
+    samples received from the window's start on; ``frames`` written and ``matched`` by a
+    RAW_IMU over the whole run (warm-up included)."""
+
+    rate_hz: float
+    window_s: float
+    cpu_percent: float
+    frames: int
+    matched: int
+    latencies_s: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SimMeasurement:
+    rate_hz: float
+    window_s: float
+    cpu_percent: float
+
+
+class _Feed:
+    """The firmware's frames at ``rate_hz`` on the master side of a pty."""
+
+    def __init__(self, pty: PtyDevice, rate_hz: float, seed: int = 0) -> None:
+        self.pty = pty
+        self._imu = SimulatedImu(create_scenario(SCENARIO, seed), Mpu9250Model(seed=seed), rate_hz)
+        self.frames = 0
+
+    def write_info(self) -> None:
+        self._write(encode_info(self._imu.info, self._imu.next_seq()))
+
+    def write_sample(self, matcher: FrameMatcher) -> None:
+        raw, _ = self._imu.next_sample()
+        assert raw.seq is not None
+        matcher.written(counts_key(raw), self._write(encode_sample(raw, raw.seq)))
+        self.frames += 1
+
+    def discard_host_commands(self) -> None:
+        """Read what the bridge sends (REQUEST_INFO) so the pty never fills; INFO went first."""
+        while self.pty.read_some(4096):
+            pass
+
+    def _write(self, data: bytes) -> float:
+        rest = data
+        while rest:
+            written = self.pty.write_some(rest)
+            if written is None:
+                raise RuntimeError("the bridge closed the serial port")
+            rest = rest[written:]
+            if rest:
+                assert self.pty.master is not None
+                select.select([], [self.pty.master], [], 0.05)
+        return time.monotonic()
+
+
+def _default_config(directory: Path) -> None:
+    """An empty config file: the bridge's defaults, whatever the user's own config says."""
+    (directory / "config.toml").write_text("", encoding="utf-8")
+
+
+def measure_pty(rate_hz: float, seconds: float) -> PtyMeasurement:
+    """The bridge on a pty fed at ``rate_hz`` for ``WARMUP_S`` + ``seconds``."""
+    with tempfile.TemporaryDirectory(prefix="imu-bridge-cpu-") as tmp:
+        directory = Path(tmp)
+        _default_config(directory)
+        udp_port = free_udp_port()
+        pty = PtyDevice("the CPU benchmark")
+        command = bridge_command(pty.slave_name, udp_port, directory, None)
+        with open(directory / "bridge.log", "wb") as log_file:
+            bridge = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
+        client = GoodClient(udp_port, None)
+        feed = _Feed(pty, rate_hz)
+        try:
+            _wait_ready(pty, bridge, client)
+            feed.write_info()
+            matcher = FrameMatcher()
+            _feed(feed, matcher, client, bridge, rate_hz, WARMUP_S)
+            warm_latencies = len(matcher.latencies_s)
+            cpu_start, wall_start = proc_cpu_s(bridge.pid), time.monotonic()
+            _feed(feed, matcher, client, bridge, rate_hz, seconds)
+            cpu_end, wall_end = proc_cpu_s(bridge.pid), time.monotonic()
+            _drain_client(client, matcher)
+        finally:
+            _stop(bridge)
+            client.close()
+            pty.close()
+    if cpu_start is None or cpu_end is None:
+        raise RuntimeError("could not read the bridge's CPU time from /proc")
+    window_s = wall_end - wall_start
+    return PtyMeasurement(
+        rate_hz=rate_hz,
+        window_s=window_s,
+        cpu_percent=100.0 * (cpu_end - cpu_start) / window_s,
+        frames=feed.frames,
+        matched=matcher.matched,
+        latencies_s=tuple(sorted(matcher.latencies_s[warm_latencies:])),
+    )
+
+
+def _feed(
+    feed: _Feed,
+    matcher: FrameMatcher,
+    client: GoodClient,
+    bridge: subprocess.Popen[bytes],
+    rate_hz: float,
+    seconds: float,
+) -> None:
+    """Write ``seconds`` of frames on the device's schedule; receive RAW_IMU in between."""
+    period_s = 1.0 / rate_hz
+    total = round(seconds * rate_hz)
+    written = 0
+    start_s = time.monotonic()
+    assert feed.pty.master is not None
+    fds = [feed.pty.master, client.fd]
+    while written < total:
+        now = time.monotonic()
+        due = min(total, int((now - start_s) / period_s) + 1)
+        while written < due:
+            feed.write_sample(matcher)
+            written += 1
+        client.receive(matcher)
+        feed.discard_host_commands()
+        client.keep_alive(now)
+        if bridge.poll() is not None:
+            raise RuntimeError(f"the bridge exited with {bridge.returncode}")
+        wait_s = max(start_s + due * period_s, now + WRITE_TICK_S) - time.monotonic()
+        if wait_s > 0:
+            select.select(fds, [], [], wait_s)
+
+
+def _drain_client(client: GoodClient, matcher: FrameMatcher, quiet_s: float = 0.3) -> None:
+    last = time.monotonic()
+    count = client.raw_imu
+    while time.monotonic() - last < quiet_s:
+        select.select([client.fd], [], [], 0.05)
+        client.receive(matcher)
+        if client.raw_imu != count:
+            count, last = client.raw_imu, time.monotonic()
+
+
+def measure_sim(rate_hz: float, seconds: float) -> SimMeasurement:
+    """``imu-bridge run --sim`` at ``rate_hz``: bridge and simulator, one process."""
+    with tempfile.TemporaryDirectory(prefix="imu-bridge-cpu-") as tmp:
+        directory = Path(tmp)
+        _default_config(directory)
+        udp_port = free_udp_port()
+        command = [
+            sys.executable,
+            "-m",
+            "bridge.cli",
+            "run",
+            "--sim",
+            "--sim-rate",
+            f"{rate_hz:g}",
+            "--config",
+            str(directory / "config.toml"),
+            "--calibration",
+            str(directory / "calibration.toml"),
+            "--out",
+            f"udpout:127.0.0.1:{udp_port}",
+        ]
+        with open(directory / "bridge.log", "wb") as log_file:
+            bridge = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
+        try:
+            time.sleep(SIM_STARTUP_S)
+            if bridge.poll() is not None:
+                log_text = (directory / "bridge.log").read_text(errors="replace")
+                raise RuntimeError(f"imu-bridge run --sim exited early:\n{log_text[-2000:]}")
+            cpu_start, wall_start = proc_cpu_s(bridge.pid), time.monotonic()
+            time.sleep(seconds)
+            cpu_end, wall_end = proc_cpu_s(bridge.pid), time.monotonic()
+        finally:
+            _stop(bridge)
+    if cpu_start is None or cpu_end is None:
+        raise RuntimeError("could not read the bridge's CPU time from /proc")
+    window_s = wall_end - wall_start
+    return SimMeasurement(rate_hz, window_s, 100.0 * (cpu_end - cpu_start) / window_s)
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
+def format_report(pty_runs: Sequence[PtyMeasurement], sim: SimMeasurement | None) -> str:
+    lines = [
+        f"{'measurement':<46} {'value':>10} {'target':>10}  verdict",
+        "-" * 78,
+    ]
+
+    def row(name: str, value: str, target: str, ok: bool | None) -> None:
+        verdict = "" if ok is None else _verdict(ok)
+        lines.append(f"{name:<46} {value:>10} {target:>10}  {verdict}")
+
+    for m in pty_runs:
+        where = f"bridge, device over a pty at {m.rate_hz:g} Hz"
+        row(
+            f"{where}: CPU", f"{m.cpu_percent:.2f} %", "<= 5 %", m.cpu_percent <= CPU_TARGET_PERCENT
+        )
+        p50 = percentile(m.latencies_s, 0.50)
+        p99 = percentile(m.latencies_s, 0.99)
+        judged = bool(m.latencies_s)
+        row(
+            "  latency byte -> RAW_IMU p50",
+            f"{p50 * 1e3:.3f} ms",
+            "<= 0.5 ms",
+            judged and p50 <= LATENCY_P50_TARGET_S,
+        )
+        row(
+            "  latency byte -> RAW_IMU p99",
+            f"{p99 * 1e3:.3f} ms",
+            "<= 2 ms",
+            judged and p99 <= LATENCY_P99_TARGET_S,
+        )
+        row("  frames written / RAW_IMU matched", f"{m.frames}/{m.matched}", "", None)
+    if sim is not None:
+        row(
+            f"imu-bridge run --sim at {sim.rate_hz:g} Hz: CPU",
+            f"{sim.cpu_percent:.2f} %",
+            "<= 5 %",
+            sim.cpu_percent <= CPU_TARGET_PERCENT,
+        )
+    lines.append("")
+    lines.append(
+        "CPU: process CPU time / wall time of the window, % of one core "
+        f"({os.cpu_count()} cores here); latency: last byte written -> UDP receive."
+    )
+    return "\n".join(lines)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text}")
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--seconds",
+        type=_positive_float,
+        default=DEFAULT_SECONDS,
+        help=f"length of each measuring window (default {DEFAULT_SECONDS:g} s)",
+    )
+    parser.add_argument("--short", action="store_true", help=f"{SHORT_SECONDS:g} s per measurement")
+    parser.add_argument("--no-sim", action="store_true", help="skip the run --sim measurement")
+    args = parser.parse_args(argv)
+    seconds = SHORT_SECONDS if args.short else args.seconds
+    pty_runs = [measure_pty(rate, seconds) for rate in (200.0, 1000.0)]
+    sim = None if args.no_sim else measure_sim(200.0, seconds)
+    print(format_report(pty_runs, sim))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
