@@ -57,6 +57,10 @@ TEXT_RATE_TOLERANCE = 0.05
 """Text format: relative departure of the measured rate that rebuilds the estimator."""
 REPEAT_WARNING_S = 30.0
 """A fault that lasts (invalid samples, a non-finite estimate) is warned of at most this often."""
+SERVICE_INTERVAL_S = 0.004
+"""Seconds between the loop's services (MAVLink input, clock-driven streams, health): 250 Hz,
+fast enough that a command is answered and a 50 Hz stream goes out on time, slow enough that
+a 1 kHz device does not pay for them on every sample."""
 _MODELS = {mpu9250.WHO_AM_I_MPU9250: "MPU-9250", mpu9250.WHO_AM_I_MPU9255: "MPU-9255"}
 """The sensors the firmware supports, by WHO_AM_I."""
 
@@ -124,6 +128,7 @@ class Pipeline:
         self._first_sample_wait = math.nan
         self._last_mag_s = -math.inf
         self._last_health_s = -math.inf
+        self._next_service_s = -math.inf
         self._lost_window_mark = 0
         self._received_mark = 0
         self._warned_no_info = False
@@ -168,11 +173,28 @@ class Pipeline:
             self.close()
 
     def step(self) -> None:
-        """One turn of the loop: read what the device sent, process it, service MAVLink."""
-        data = self.source.read(self.settings.read_timeout_s)
+        """One turn of the loop: read what the device sent and process it as it comes; service
+        MAVLink, the link's health and the device's texts when they are due.
+
+        Samples are published from ``process`` the moment they are decoded; what does not
+        carry a sample (reading the MAVLink inputs, the clock-driven streams, health checks)
+        runs after a read that brought nothing, and otherwise once ``SERVICE_INTERVAL_S`` has
+        passed since the last time: the read waits no longer than that, so it runs at least
+        that often whether data flows or not, and at 1 kHz the samples no longer pay those
+        fixed costs one by one."""
+        now = self.clock()
+        wait_s = min(self.settings.read_timeout_s, max(0.0, self._next_service_s - now))
+        data = self.source.read(wait_s)
         now = self.clock()
         if data:
             self.process(data, now)
+        if not data or now >= self._next_service_s:
+            self._next_service_s = now + SERVICE_INTERVAL_S
+            self._service(now)
+
+    def _service(self, now: float) -> None:
+        """The loop's fixed work: link events, MAVLink requests, INFO requests, device texts,
+        input diagnosis, health and the clock-driven streams."""
         for event in self.source.drain_events():
             self._on_source_event(event.kind, event.message)
         for request in self.endpoint.poll():

@@ -15,6 +15,7 @@ import math
 import sys
 import threading
 from bisect import bisect_left
+from itertools import pairwise
 from pathlib import Path
 from types import ModuleType
 
@@ -262,3 +263,37 @@ def test_progress_line_shows_on_a_terminal_only(
     assert "\rreplay" in terminal.getvalue() and "% " in terminal.getvalue()
     assert terminal.getvalue().endswith("\n")
     assert pipe.getvalue() == ""
+
+
+def test_loop_services_at_a_bounded_rate_while_every_sample_goes_through(
+    bench: ModuleType, tmp_path: Path
+) -> None:
+    """At 1 kHz the loop's fixed work (MAVLink input, clock-driven streams, health) runs about
+    every ``SERVICE_INTERVAL_S`` of the capture's time, not once per frame, and no sample is
+    skipped for it. The replay's virtual clock makes the count exact run to run."""
+    from bridge.pipeline import SERVICE_INTERVAL_S
+    from bridge.replay import ReplaySource, VirtualClock
+
+    path = tmp_path / "fast.cap"
+    assert bench.write_sim_capture(path, 1000.0, 2.0) == 2000
+    clock = VirtualClock()
+    source = ReplaySource(path, clock)
+    pipeline = Pipeline(source, PipelineSettings(), clock=clock)
+    ticks: list[float] = []
+    real_tick = pipeline.endpoint.tick
+
+    def counted_tick() -> None:
+        ticks.append(clock())
+        real_tick()
+
+    pipeline.endpoint.tick = counted_tick  # type: ignore[method-assign]
+    samples: list[float] = []
+    pipeline.estimate_sink = lambda sample, _estimate: samples.append(sample.time_s)
+    pipeline.run()
+    assert len(samples) == 2000
+    span_s = source.duration_s
+    assert span_s > 1.9
+    assert len(ticks) <= span_s / SERVICE_INTERVAL_S + 3  # not once per sample (2000)
+    assert len(ticks) >= span_s / (2 * SERVICE_INTERVAL_S)  # but still serviced steadily
+    gaps = [b - a for a, b in pairwise(ticks)]
+    assert max(gaps) <= 2 * SERVICE_INTERVAL_S

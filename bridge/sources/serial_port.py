@@ -39,7 +39,8 @@ from bridge.sources.base import EventQueue, SourceError, SourceEvent, SourceEven
 log = logging.getLogger(__name__)
 
 _READ_CHUNK_BYTES = 65536
-"""Upper bound of one read; at 500000 baud the device sends at most ~50 kB/s."""
+"""Bytes asked of one ``os.read``; at 500000 baud the device sends at most ~50 kB/s, so one
+read nearly always empties the kernel's buffer (a full chunk is followed by another read)."""
 
 _PERMISSION_ERRNOS = frozenset({errno.EACCES, errno.EPERM})
 _BUSY_ERRNOS = frozenset({errno.EBUSY, errno.EAGAIN, errno.EWOULDBLOCK})
@@ -289,16 +290,14 @@ class SerialSource:
 
     def _read_port(self, port: serial.Serial, timeout_s: float) -> bytes:
         if os.name == "posix":
-            # Wait here rather than through pyserial's timeout: changing that re-applies termios.
-            ready, _, _ = select.select([port.fileno()], [], [], timeout_s)
-            if not ready:
-                return b""
-        elif self._read_timeout_s != timeout_s:
-            port.timeout = timeout_s
-            self._read_timeout_s = timeout_s
-        data = port.read(_READ_CHUNK_BYTES if os.name == "posix" else max(1, port.in_waiting))
-        if os.name != "posix" and data:
-            data += port.read(port.in_waiting)
+            data = _drain_posix(port.fileno(), timeout_s)
+        else:
+            if self._read_timeout_s != timeout_s:
+                port.timeout = timeout_s
+                self._read_timeout_s = timeout_s
+            data = port.read(max(1, port.in_waiting))
+            if data:
+                data += port.read(port.in_waiting)
         self.bytes_read += len(data)
         return data
 
@@ -352,6 +351,39 @@ class SerialSource:
             self._last_retry_error = error
         self._backoff_s = min(self._backoff_s * 2.0, self._settings.reconnect_max_s)
         self._next_attempt_s = self._clock() + self._backoff_s
+
+
+def _drain_posix(fd: int, timeout_s: float) -> bytes:
+    """Wait up to ``timeout_s`` for the port, then take every byte waiting, without blocking.
+
+    The port's descriptor is non-blocking (pyserial opens it ``O_NONBLOCK``), so reads go to
+    it directly: pyserial's ``read()`` would wait in a second ``select`` of its own, and
+    changing its timeout re-applies termios. Reading until the kernel's buffer is empty hands
+    the pipeline everything that arrived while it was busy in one piece, so a backlog costs
+    one turn of its loop, not one per USB transfer. A descriptor that is ready but reads
+    nothing is a vanished device (Linux reports a pulled USB converter or a closed pty master
+    that way): ``SerialException``, as pyserial raises it.
+    """
+    ready, _, _ = select.select([fd], [], [], timeout_s)
+    if not ready:
+        return b""
+    chunks: list[bytes] = []
+    while True:
+        try:
+            chunk = os.read(fd, _READ_CHUNK_BYTES)
+        except (BlockingIOError, InterruptedError):
+            break
+        if not chunk:
+            if chunks:
+                break
+            raise serial.SerialException(
+                "device reports readiness to read but returned no data "
+                "(device disconnected or multiple access on port?)"
+            )
+        chunks.append(chunk)
+        if len(chunk) < _READ_CHUNK_BYTES:
+            break
+    return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
 def _close_quietly(port: serial.Serial) -> None:

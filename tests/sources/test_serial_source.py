@@ -4,7 +4,9 @@ surviving the device vanishing and coming back at the same path."""
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
+import struct
 import termios
 import time
 import tty
@@ -275,3 +277,33 @@ def test_reconnect_follows_the_symlink_to_a_new_node(pty: Pty) -> None:
         assert read_until(source, 8) == b"new node"
     finally:
         source.close()
+
+
+def test_one_read_takes_everything_waiting(pty: Pty) -> None:
+    """Frames written while the reader was busy come back in one read, in order."""
+    source = SerialSource(SerialSettings(port=str(pty.link), baud=500000))
+    source.open()
+    try:
+        frames = [b"\x05frame%03d\x00" % i for i in range(50)]
+        for frame in frames:
+            os.write(pty.master, frame)
+        expected = b"".join(frames)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:  # wait until the kernel holds every byte
+            time.sleep(0.01)
+            if _waiting(pty) >= len(expected):
+                break
+        assert source.read(0.5) == expected
+        assert source.bytes_read == len(expected)
+    finally:
+        source.close()
+
+
+def _waiting(pty: Pty) -> int:
+    """Bytes waiting at the slave side, as the reader will see them (FIONREAD on the link)."""
+    fd = os.open(pty.link, os.O_RDONLY | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        raw = fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0")
+        return int(struct.unpack("i", raw)[0])
+    finally:
+        os.close(fd)
