@@ -35,7 +35,7 @@ from bridge.pipeline import Pipeline
 from bridge.records import Estimate, ImuSample
 from bridge.settings import PipelineSettings
 from bridge.sources.base import SourceError, SourceEvent
-from bridge.sources.capture import MAGIC, CaptureRecord, iter_capture
+from bridge.sources.capture import MAGIC, PACE_SLACK_S, CaptureRecord, iter_capture
 from bridge.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
@@ -60,7 +60,9 @@ class VirtualClock:
 
 class ReplaySource:
     """A ``ByteSource`` that hands out a capture's records and moves ``clock`` to each one's
-    arrival time; with ``realtime`` it waits for the record's time on the wall clock first.
+    arrival time; with ``realtime`` it waits for the record's time on the wall clock first,
+    unless it is due within ``PACE_SLACK_S``: records come one per read (each moves the
+    virtual clock), but a run of them due close together goes out without a sleep each.
 
     Host commands are dropped (a recording cannot answer). ``truncated_bytes`` counts an
     incomplete last record (a recorder killed mid-write) once the file is read to its end.
@@ -146,9 +148,9 @@ class ReplaySource:
             if self._wall_start_s is None:
                 self._wall_start_s = now - record.time_s
             due_s = self._wall_start_s + record.time_s
-            if due_s > now:
+            if due_s > now + PACE_SLACK_S:
                 time.sleep(min(due_s - now, max(0.0, timeout_s)))
-                if time.monotonic() < due_s:
+                if time.monotonic() + PACE_SLACK_S < due_s:
                     return b""
         self._pending = None
         self._clock.time_s = record.time_s

@@ -253,13 +253,24 @@ class CaptureWriter:
             self._source.close()
 
 
+PACE_SLACK_S = 0.002
+"""A paced replay hands out a record up to this early rather than sleep for it: a sleep and a
+turn of the reader's loop per record would cost more than the record (at 1 kHz, one per
+millisecond), and 2 ms is within what the USB link itself adds (it delivers every 1 ms)."""
+MAX_RECORDS_PER_READ = 256
+"""At most this many due records are joined into one read, so a replay that fell behind
+catches up in bounded pieces."""
+
+
 class CaptureSource:
     """Replays a capture file as a ``ByteSource``.
 
     ``speed`` scales the recorded pace: 1.0 real time, 2.0 twice as fast, 0 or ``inf`` as fast
     as the reader asks. Pacing starts at the first ``read()``, so a slow start-up elsewhere in the
-    pipeline does not make the first chunks burst out late. Each ``read()`` returns one recorded
-    chunk, exactly as it was recorded. ``finished`` turns True once the last complete record was
+    pipeline does not make the first chunks burst out late. Paced, each ``read()`` returns every
+    record due by then (and those due within ``PACE_SLACK_S``) joined in order, and sleeps only
+    when the next is due later than that; as fast as possible, it returns one recorded chunk,
+    exactly as it was recorded. ``finished`` turns True once the last complete record was
     delivered; a truncated tail is counted in ``truncated_bytes``.
     """
 
@@ -334,17 +345,40 @@ class CaptureSource:
             if self._pending is None:
                 self._finish()
                 return b""
-        record = self._pending
-        if not self._as_fast_as_possible:
-            due_s = self._start_s + record.time_s / self._speed
-            if due_s > now:
-                wait_s = min(due_s - now, max(0.0, timeout_s))
-                time.sleep(wait_s)
-                if self._clock() < due_s:
-                    return b""
+        if self._as_fast_as_possible:
+            record, self._pending = self._pending, None
+            self.bytes_replayed += len(record.data)
+            return record.data
+        if self._due_s(self._pending) > now + PACE_SLACK_S:
+            wait_s = min(self._due_s(self._pending) - now, max(0.0, timeout_s))
+            time.sleep(wait_s)
+            now = self._clock()
+            if self._due_s(self._pending) > now + PACE_SLACK_S:
+                return b""
+        return self._take_due(now)
+
+    def _due_s(self, record: CaptureRecord) -> float:
+        """When ``record`` is due on ``clock`` (pacing starts at the first read)."""
+        assert self._start_s is not None
+        return self._start_s + record.time_s / self._speed
+
+    def _take_due(self, now: float) -> bytes:
+        """The pending record and every one after it due by ``now + PACE_SLACK_S`` (at most
+        ``MAX_RECORDS_PER_READ``), joined; the first not yet due stays pending."""
+        assert self._reader is not None and self._pending is not None
+        chunks = [self._pending.data]
         self._pending = None
-        self.bytes_replayed += len(record.data)
-        return record.data
+        while len(chunks) < MAX_RECORDS_PER_READ:
+            record = self._reader.next()
+            if record is None:
+                break
+            if self._due_s(record) > now + PACE_SLACK_S:
+                self._pending = record
+                break
+            chunks.append(record.data)
+        data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+        self.bytes_replayed += len(data)
+        return data
 
     def write(self, data: bytes) -> None:
         self.write_bytes_dropped += len(data)

@@ -10,7 +10,12 @@ from pathlib import Path
 import pytest
 
 from bridge.sources.base import ByteSource, SourceError
-from bridge.sources.capture import MAGIC, CaptureSource, CaptureWriter, iter_capture
+from bridge.sources.capture import (
+    MAGIC,
+    CaptureSource,
+    CaptureWriter,
+    iter_capture,
+)
 
 CHUNKS = [
     (0.000, b"\x00\x05first"),
@@ -200,3 +205,20 @@ def test_writer_cannot_create_its_file(tmp_path: Path) -> None:
     writer = CaptureWriter(inner, tmp_path / "missing-dir" / "out.cap")
     with pytest.raises(SourceError, match=r"cannot write capture file .*out\.cap"):
         writer.open()
+
+
+def test_paced_replay_hands_out_what_is_due_together(tmp_path: Path) -> None:
+    """Records closer than the pacing slack come in one read, joined in order; the rest of
+    the capture still arrives whole and in order, and later records still wait their turn."""
+    path = tmp_path / "dense.cap"
+    dense = [(i * 0.0002, b"r%02d;" % i) for i in range(10)]  # 10 records within 2 ms
+    write_by_hand(path, [*dense, (0.2, b"late")])
+    source = CaptureSource(path, speed=1.0)
+    source.open()
+    first = source.read(0.05)
+    assert first == b"".join(d for _, d in dense)
+    assert source.records_replayed == len(dense)
+    assert source.read(0.01) == b""  # "late" is 0.2 s away: not handed out early
+    got = replay_all(source)
+    assert [d for _, d in got] == [b"late"]
+    assert source.records_replayed == len(dense) + 1
