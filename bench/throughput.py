@@ -21,6 +21,10 @@ would have arrived. Rows:
   every stream at the sample rate.
 - pipeline: ``Pipeline.process`` per chunk over the same byte stream, per estimator: the whole
   data path from bytes to MAVLink datagrams.
+- loop: the ekf pipeline driven through ``Pipeline.step`` from an in-memory source that returns
+  one frame per read (as a serial read does when the bridge keeps up), from the same simulated
+  device at 1 kHz, beside the same frames handed to ``Pipeline.process`` one by one; the loop's
+  own cost is the difference.
 
 Each row gets a warm-up pass over a short prefix of the workload, then ``--repeat`` timed passes
 (``time.perf_counter_ns``) over all samples on freshly built stage objects; the best pass is
@@ -63,6 +67,7 @@ from bridge.records import DeviceInfo, Estimate, ImuSample, RawSample
 from bridge.settings import PipelineSettings
 from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
 from bridge.source_factory import SourceSettings, open_source
+from bridge.sources.base import SourceEvent
 from bridge.sources.capture import MAGIC, iter_capture
 from bridge.timebase import Timebase
 from bridge.units import UnitConverter
@@ -444,6 +449,111 @@ def pipeline_stage(name: str, port: int) -> Stage:
     return stage
 
 
+LOOP_RATE_HZ = 1000.0
+"""Device rate of the loop row: at 1 kHz a read holds one frame, the case the loop is for."""
+
+
+def loop_frames(samples: int) -> Chunks:
+    """INFO, then ``samples`` SAMPLE frames of the simulated device at ``LOOP_RATE_HZ``, each
+    with the time its read arrives."""
+    imu = SimulatedImu(create_scenario("tumble"), Mpu9250Model(seed=0), rate_hz=LOOP_RATE_HZ)
+    frames: Chunks = [(encode_info(imu.info, imu.next_seq()), 0.0)]
+    for _ in range(samples):
+        raw = imu.next_sample()[0]
+        time_s = 0.0 if raw.time_us is None else raw.time_us * 1e-6
+        frames.append((encode_sample(raw, raw.seq or 0), time_s + LINK_LATENCY_S))
+    return frames
+
+
+class FrameReads:
+    """An in-memory ``ByteSource``: one frame per ``read()``, as a serial read returns it when
+    the bridge keeps up with the device, moving ``clock`` to the frame's arrival."""
+
+    def __init__(self, frames: Chunks, clock: SampleClock) -> None:
+        self._reads = frames
+        self._next = 0
+        self._clock = clock
+
+    description = "in-memory frames"
+    connected = True
+
+    @property
+    def finished(self) -> bool:
+        return self._next >= len(self._reads)
+
+    def open(self) -> None:
+        return None
+
+    def read(self, timeout_s: float) -> bytes:
+        if self.finished:
+            return b""
+        data, arrival_s = self._reads[self._next]
+        self._next += 1
+        self._clock.now_s = arrival_s
+        return data
+
+    def write(self, data: bytes) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+    def drain_events(self) -> list[SourceEvent]:
+        return []
+
+
+def loop_stage(port: int, through_step: bool) -> Stage:
+    """The whole pipeline (ekf) driven through ``Pipeline.step`` on a 1 kHz device, one frame
+    per read: the data path plus the loop's own work (reads, MAVLink input, clock-driven
+    streams, health). Without ``through_step``, the same frames go to ``Pipeline.process``
+    one by one: the data path alone, on the same stream. Frames are built untimed."""
+
+    @contextmanager
+    def stage(w: Workload) -> Iterator[Callable[[], None]]:
+        settings = PipelineSettings(
+            estimator=DEFAULT_ESTIMATOR,
+            calibration=BENCH_CALIBRATION,
+            endpoint=endpoint_settings(port, None),
+        )
+        clock = SampleClock()
+        source = FrameReads(loop_frames(w.samples), clock)
+        pipeline = Pipeline(source, settings, clock=clock)
+        pipeline.endpoint.open()
+
+        def run() -> None:
+            if through_step:
+                step = pipeline.step
+                while not source.finished:
+                    step()
+                return
+            process = pipeline.process
+            while not source.finished:
+                data = source.read(0.0)
+                process(data, clock.now_s)
+
+        try:
+            yield run
+        finally:
+            pipeline.endpoint.close()
+        _check("loop (samples)", pipeline.stats.samples, w.samples)
+        _check("loop (corrupt frames)", pipeline.decoder.stats.frames_corrupt, 0)
+
+    return stage
+
+
+LOOP_DATA_ROW = f"pipeline {DEFAULT_ESTIMATOR} at {LOOP_RATE_HZ:g} Hz, process() per frame"
+LOOP_ROW = f"pipeline {DEFAULT_ESTIMATOR} at {LOOP_RATE_HZ:g} Hz, step() per frame"
+LOOP_OWN_ROW = "read loop's own cost (step() minus process())"
+
+
+def loop_own_cost(rows: Sequence[Row]) -> Row:
+    """The loop's own cost: the step()-driven pipeline minus the same pipeline on the same
+    frames fed to ``process()`` (floored at 0.001 us: the difference of two noisy timings)."""
+    by_stage = {row.stage: row.us_per_sample for row in rows}
+    own = by_stage[LOOP_ROW] - by_stage[LOOP_DATA_ROW]
+    return Row(LOOP_OWN_ROW, max(own, 1e-3))
+
+
 def stages(port: int) -> list[tuple[str, Stage]]:
     """(row label, stage) in table order."""
     rows: list[tuple[str, Stage]] = [
@@ -459,6 +569,7 @@ def stages(port: int) -> list[tuple[str, Stage]]:
         (f"mavlink publish (all streams {RATE_HZ:g} Hz)", mavlink_stage(port, RATE_HZ)),
     ]
     rows += [(f"pipeline {name}", pipeline_stage(name, port)) for name in estimator_names()]
+    rows += [(LOOP_DATA_ROW, loop_stage(port, False)), (LOOP_ROW, loop_stage(port, True))]
     return rows
 
 
@@ -487,9 +598,10 @@ def run_benchmark(samples: int, repeat: int) -> list[Row]:
         directory = Path(tmp)
         workload = build_workload(samples, directory)
         warmup = build_workload(min(samples, WARMUP_SAMPLES), directory)
-        return [
+        rows = [
             Row(label, measure(stage, workload, warmup, repeat)) for label, stage in stages(port)
         ]
+        return [*rows, loop_own_cost(rows)]
 
 
 # -- report --------------------------------------------------------------------------------

@@ -57,9 +57,15 @@ def test_short_run_prints_a_row_for_every_stage_and_estimator(
         "mavlink publish (default rates)",
         "mavlink publish (all streams 200 Hz)",
         *(f"pipeline {name}" for name in estimators),
+        "pipeline ekf at 1000 Hz, process() per frame",
+        "pipeline ekf at 1000 Hz, step() per frame",
+        "read loop's own cost (step() minus process())",
     ]
     assert list(rows) == expected
     for stage, (us_per_sample, samples_per_s) in rows.items():
+        if stage.startswith("read loop"):  # a difference of two timings: >= 0 after rounding
+            assert us_per_sample >= 0, stage
+            continue
         assert us_per_sample > 0, stage
         assert samples_per_s > 0, stage
 
