@@ -33,26 +33,23 @@ def finite(estimate: Estimate) -> bool:
     )
 
 
-def _update(estimator: Estimator, sample: ImuSample, dt_s: float, time_s: float) -> Estimate | None:
+def _update(estimator: Estimator, sample: ImuSample, dt_s: float) -> bool:
+    """One update; whether the estimator's outputs are still finite (``outputs_finite``, the
+    same test as ``finite`` on an estimate, without building one)."""
     try:
         estimator.update(sample.gyro_rads, sample.accel_mps2, sample.mag_ut, dt_s)
-        estimate = estimator.estimate(time_s)
+        return estimator.outputs_finite
     except _FAILURES as exc:
         log.warning("estimator failed: %s", exc)
-        return None
-    return estimate if finite(estimate) else None
+        return False
 
 
-def guarded_update(
-    estimator: Estimator, sample: ImuSample, dt_s: float, time_s: float
-) -> tuple[Estimate, bool]:
-    """(a finite estimate after ``sample``, whether the estimator had to be reset)."""
-    estimate = _update(estimator, sample, dt_s, time_s)
-    if estimate is not None:
-        return estimate, False
+def guarded_update(estimator: Estimator, sample: ImuSample, dt_s: float) -> bool:
+    """Update with ``sample``; whether the estimator had to be reset to keep its outputs
+    finite. Its ``estimate`` is finite afterwards, whenever it is taken."""
+    if _update(estimator, sample, dt_s):
+        return False
     estimator.reset()
-    estimate = _update(estimator, sample, dt_s, time_s)
-    if estimate is None:
-        estimator.reset()  # this sample breaks even a fresh estimator: publish the reset state
-        estimate = estimator.estimate(time_s)
-    return estimate, True
+    if not _update(estimator, sample, dt_s):
+        estimator.reset()  # this sample breaks even a fresh estimator: the reset state stands
+    return True

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bridge import mpu9250
 from bridge.calibration.model import Calibrator
 from bridge.calibration.store import CalibrationHistory
 from bridge.clock import BridgeClock
+from bridge.device_report import describe_device, device_warnings
 from bridge.device_text import DeviceTextLimiter, TextOut
 from bridge.estimate_guard import guarded_update
 from bridge.fusion.interface import Estimator, create_estimator
@@ -61,8 +61,8 @@ SERVICE_INTERVAL_S = 0.004
 """Seconds between the loop's services (MAVLink input, clock-driven streams, health): 250 Hz,
 fast enough that a command is answered and a 50 Hz stream goes out on time, slow enough that
 a 1 kHz device does not pay for them on every sample."""
-_MODELS = {mpu9250.WHO_AM_I_MPU9250: "MPU-9250", mpu9250.WHO_AM_I_MPU9255: "MPU-9255"}
-"""The sensors the firmware supports, by WHO_AM_I."""
+SNAPSHOT_MAX_AGE_S = 0.1
+"""``last_estimate`` is at most this old (s of sample time) even when no message needs one."""
 
 
 @dataclass
@@ -129,6 +129,9 @@ class Pipeline:
         self.stats = PipelineStats()
         self.info: DeviceInfo | None = None
         self.last_estimate: Estimate | None = None
+        """The latest estimate built (for a message, or every ``SNAPSHOT_MAX_AGE_S``)."""
+        self._snapshot_time_s = 0.0
+        self._snapshot_s = -math.inf
         self._host_seq = 0
         self._last_info_request = -math.inf
         self._first_sample_wait = math.nan
@@ -288,19 +291,31 @@ class Pipeline:
             if first:
                 self._report_health(now)
             return
-        estimate = self._estimate(sample, dt_s, time_s)
-        self.last_estimate = estimate
+        self._update_estimator(sample, dt_s)
         self.stats.samples += 1
         self.stats.last_sample_s = raw.arrival_s
-        self.endpoint.publish(sample, estimate)
-        if self.estimate_sink is not None:
-            self.estimate_sink(sample, estimate)
+        self._snapshot_time_s = time_s
+        if self.estimate_sink is not None or time_s - self._snapshot_s >= SNAPSHOT_MAX_AGE_S:
+            estimate = self._snapshot()
+            self.endpoint.publish(sample, estimate)
+            if self.estimate_sink is not None:
+                self.estimate_sink(sample, estimate)
+        else:
+            # The snapshot is built only if a message due now needs it (most samples send
+            # none at the default rates), at most once per sample.
+            self.endpoint.publish(sample, self._snapshot, self.estimator.flags)
 
-    def _estimate(self, sample: ImuSample, dt_s: float, time_s: float) -> Estimate:
+    def _snapshot(self) -> Estimate:
+        """The estimate of the latest sample, kept as ``last_estimate``."""
+        estimate = self.estimator.estimate(self._snapshot_time_s)
+        self.last_estimate = estimate
+        self._snapshot_s = self._snapshot_time_s
+        return estimate
+
+    def _update_estimator(self, sample: ImuSample, dt_s: float) -> None:
         """The estimator's update; a non-finite output resets it (``bridge.estimate_guard``),
         with a warning and AHRS unhealthy for a while."""
-        estimate, was_reset = guarded_update(self.estimator, sample, dt_s, time_s)
-        if was_reset:
+        if guarded_update(self.estimator, sample, dt_s):
             self.stats.estimate_resets += 1
             now = self.clock()
             first = now - self._estimate_fault_s >= self.settings.health_interval_s
@@ -308,7 +323,6 @@ class Pipeline:
             self._warn_every("estimate", "estimate became non-finite: estimator reset")
             if first:
                 self._report_health(now)
-        return estimate
 
     def _watch_clock(self) -> None:
         frozen = self.timebase.clock_frozen
@@ -328,25 +342,12 @@ class Pipeline:
         self.timebase.set_nominal_rate(info.rate_hz)
         self.endpoint.set_sample_rate(info.rate_hz)
         self.set_estimator_rate(float(info.rate_hz))
-        model = _MODELS.get(info.who_am_i, f"0x{info.who_am_i:02X}")
-        # Short enough for one STATUSTEXT (50 characters).
-        text = (
-            f"{model} fw {'.'.join(map(str, info.firmware_version))} {info.rate_hz}Hz "
-            f"{info.gyro_range_dps}dps {info.accel_range_g}g"
-        )
+        text = describe_device(info)
         if first:
             log.info("device: %s", text)
             self.endpoint.statustext(MAV_SEVERITY_INFO, text)
-        if info.who_am_i not in _MODELS:
-            expected = " or ".join(f"0x{code:02X}" for code in _MODELS)
-            self.warn(f"unexpected WHO_AM_I 0x{info.who_am_i:02X} (expected {expected})")
-        if not info.mag_present:
-            self.warn("magnetometer (AK8963) not answering: heading from the gyro only")
-        elif info.ak8963_wia != mpu9250.AK8963_WIA:
-            self.warn(
-                f"unexpected AK8963 WIA 0x{info.ak8963_wia:02X} "
-                f"(expected 0x{mpu9250.AK8963_WIA:02X}): is this an MPU-9250?"
-            )
+        for warning in device_warnings(info):
+            self.warn(warning)
 
     def set_estimator_rate(self, rate_hz: float) -> None:
         """Rebuild the estimator for ``rate_hz`` (Hz), carrying its state over, so attitude,

@@ -30,11 +30,11 @@ def _level(k: int) -> ImuSample:
 def test_a_poisoned_estimator_is_reset_and_a_healthy_one_untouched(name: str) -> None:
     estimator = create_estimator(name, rate_hz=200.0)
     for k in range(200):
-        estimate, was_reset = guarded_update(estimator, _level(k), 0.005, k * 0.005)
-        assert not was_reset and finite(estimate)
+        assert not guarded_update(estimator, _level(k), 0.005)
+        assert finite(estimator.estimate(k * 0.005))
     state = dataclasses.replace(estimator.get_state(), **POISON[name])
     estimator.set_state(state)
-    estimate, was_reset = guarded_update(estimator, _level(200), 0.005, 1.0)
-    assert was_reset and finite(estimate)
-    estimate, was_reset = guarded_update(estimator, _level(201), 0.005, 1.005)
-    assert not was_reset and finite(estimate)
+    assert guarded_update(estimator, _level(200), 0.005)  # reset
+    assert finite(estimator.estimate(1.0))
+    assert not guarded_update(estimator, _level(201), 0.005)
+    assert finite(estimator.estimate(1.005))

@@ -27,7 +27,6 @@ back), stamped by the writer.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -41,7 +40,11 @@ from bridge.mavlink.calibration_protocol import CalibrationProtocol
 from bridge.mavlink.calibration_run import COMMANDS as CALIBRATION_COMMANDS
 from bridge.mavlink.clients import Client
 from bridge.mavlink.connection import EndpointError
-from bridge.mavlink.endpoint_settings import DEFAULT_ENDPOINT_SETTINGS, EndpointSettings
+from bridge.mavlink.endpoint_settings import (
+    DEFAULT_ENDPOINT_SETTINGS,
+    EndpointSettings,
+    keep_fixed,
+)
 from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog, open_link
 from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
@@ -49,7 +52,7 @@ from bridge.mavlink.signing_gate import SigningGate
 from bridge.mavlink.stream_requests import log_interval_request, request_data_stream
 from bridge.mavlink.streams import StreamSchedule
 from bridge.parameter_table import ParameterTable
-from bridge.records import CalibrationProgress, Estimate, ImuSample, LinkHealth
+from bridge.records import CalibrationProgress, Estimate, EstimatorFlags, ImuSample, LinkHealth
 
 if TYPE_CHECKING:
     from bridge.tlog import TlogWriter
@@ -218,23 +221,7 @@ class MavlinkEndpoint:
         cannot change under a running ground station's feet: a change of those is logged and
         takes effect when the bridge starts again, as do the client limits (``max_clients``,
         ``client_timeout_s``, ``client_messages_per_s``, ``client_message_burst``)."""
-        old = self._settings
-        fixed = ("outputs", "system_id", "component_id", "signing_key_file")
-        if any(getattr(settings, name) != getattr(old, name) for name in fixed):
-            log.warning(
-                "MAVLink outputs, ids and the signing key take effect at the next start; "
-                "keeping %s as %d:%d",
-                ", ".join(old.outputs),
-                old.system_id,
-                old.component_id,
-            )
-            settings = dataclasses.replace(
-                settings,
-                outputs=old.outputs,
-                system_id=old.system_id,
-                component_id=old.component_id,
-                signing_key_file=old.signing_key_file,
-            )
+        settings = keep_fixed(self._settings, settings)
         self._settings = settings
         rates = settings.default_rates_hz()
         for client in self._clients():
@@ -261,12 +248,18 @@ class MavlinkEndpoint:
         MAV_STATE_CALIBRATING until it finishes."""
         self._calibration.update(progress, self._clock())
 
-    def publish(self, sample: ImuSample, estimate: Estimate) -> None:
+    def publish(
+        self,
+        sample: ImuSample,
+        estimate: Estimate | Callable[[], Estimate],
+        flags: EstimatorFlags | None = None,
+    ) -> None:
         """Called once per sample: sends each due sample-driven stream, stamped with
-        ``sample.time_s``. Does nothing while the endpoint is closed."""
+        ``sample.time_s``. ``estimate`` may be what builds it, called only if a message needs
+        it (at most once), with the estimator's ``flags`` now. Nothing is sent while closed."""
         state = self._state
         state.sample = sample
-        state.estimate = estimate
+        state.set_estimate(estimate, flags)
         if sample.mag_ut is not None:
             state.mag_ut = np.array(sample.mag_ut, dtype=float)
             state.mag_seq += 1

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 from dataclasses import dataclass, fields
 
 from bridge.mavlink import registry
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -97,3 +101,22 @@ def rate_fields() -> tuple[str, ...]:
 
 
 DEFAULT_ENDPOINT_SETTINGS = EndpointSettings()
+
+
+FIXED_WHILE_RUNNING = ("outputs", "system_id", "component_id", "signing_key_file")
+"""What cannot change under a running ground station's feet: it takes effect at the next
+start (so do the client limits, which the outputs read when they open)."""
+
+
+def keep_fixed(old: EndpointSettings, new: EndpointSettings) -> EndpointSettings:
+    """``new`` with the ``FIXED_WHILE_RUNNING`` fields of ``old``; a change of those is logged."""
+    if all(getattr(new, name) == getattr(old, name) for name in FIXED_WHILE_RUNNING):
+        return new
+    log.warning(
+        "MAVLink outputs, ids and the signing key take effect at the next start; "
+        "keeping %s as %d:%d",
+        ", ".join(old.outputs),
+        old.system_id,
+        old.component_id,
+    )
+    return dataclasses.replace(new, **{name: getattr(old, name) for name in FIXED_WHILE_RUNNING})

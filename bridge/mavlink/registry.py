@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import all as dialect
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.mavlink import messages, status_messages
-from bridge.records import Estimate, ImuSample, LinkHealth
+from bridge.records import Estimate, EstimatorFlags, ImuSample, LinkHealth
 
 
 class CalibrationView(Protocol):
@@ -60,7 +60,11 @@ class Published:
     """What the endpoint last got from the pipeline: the state every builder reads."""
 
     sample: ImuSample | None = None
-    estimate: Estimate | None = None
+    estimate_fn: Callable[[], Estimate] | None = None
+    """Builds the current sample's estimate, the first time a message needs it."""
+    built: Estimate | None = None
+    flags: EstimatorFlags = EstimatorFlags.NONE
+    """The estimator's flags at the current sample (read every sample, without an estimate)."""
     mag_ut: np.ndarray | None = None
     """The latest magnetometer reading (uT, held between fresh ones), None if never."""
     mag_seq: int = 0
@@ -69,6 +73,24 @@ class Published:
     estimator_resets: int = 0
     """ResetEstimator requests issued (ODOMETRY.reset_counter mod 256)."""
     calibration: CalibrationView = field(default_factory=_NoCalibration)
+
+    @property
+    def estimate(self) -> Estimate | None:
+        """The current sample's estimate (None before the first sample), built at most once."""
+        if self.estimate_fn is not None:
+            self.built, self.estimate_fn = self.estimate_fn(), None
+        return self.built
+
+    def set_estimate(
+        self, estimate: Estimate | Callable[[], Estimate], flags: EstimatorFlags | None
+    ) -> None:
+        """A new sample's estimate, or what builds it (then ``flags`` must be given)."""
+        if isinstance(estimate, Estimate):
+            self.built, self.estimate_fn, self.flags = estimate, None, estimate.flags
+        else:
+            if flags is None:
+                raise ValueError("an estimate built later needs the estimator's flags now")
+            self.built, self.estimate_fn, self.flags = None, estimate, flags
 
     @property
     def heading_rad(self) -> float:
@@ -176,9 +198,9 @@ def _estimator_flags(s: Published, t: float, mag_updated: bool) -> Any:
     return status_messages.estimator_flags(t, s.estimate)
 
 
-_FLAGS_KEY = operator.attrgetter("estimate.flags")
-"""The estimator flags (publish only reads keys once an estimate arrived); a C-level getter,
-not a Python function, since publish reads it for every sample."""
+_FLAGS_KEY = operator.attrgetter("flags")
+"""The estimator flags, without building the estimate; a C-level getter, not a Python
+function, since publish reads it for every sample."""
 
 
 def _heartbeat(s: Published, t: float, mag_updated: bool) -> Any:
