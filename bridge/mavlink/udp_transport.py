@@ -30,22 +30,14 @@ Address = tuple[str, int]
 
 class DatagramWriter:
     """The ``file`` a client's pymavlink ``MAVLink`` object writes to: one datagram per
-    packet, to ``address`` (None: the socket's connected destination)."""
+    packet, to ``address``."""
 
-    def __init__(self, sock: socket.socket, address: Address | None):
+    def __init__(self, sock: socket.socket, address: Address):
         self._sock = sock
         self._address = address
 
     def write(self, data: bytes) -> None:
-        if self._address is not None:
-            self._sock.sendto(data, self._address)
-            return
-        try:
-            self._sock.send(data)
-        except ConnectionRefusedError:
-            # An ICMP "port unreachable" for an earlier datagram (nobody listens there yet) is
-            # reported on this call, which then sent nothing: send once more.
-            self._sock.send(data)
+        self._sock.sendto(data, self._address)
 
 
 class UdpSocket:
@@ -69,8 +61,11 @@ class UdpSocket:
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
                 sock.bind(address)  # no SO_REUSEADDR: a busy port is an error, not shared
             else:
+                # Bound to the interface that reaches the destination, and not connected: a
+                # connected socket would report every "port unreachable" of a destination that
+                # is not listening (yet) as an error on the next send. Datagrams from anyone
+                # but the destination are dropped in ``receive``.
                 sock.bind((_source_address(address), 0))
-                sock.connect(address)
                 self.destination = address
             sock.setblocking(False)
         except OSError as exc:
@@ -84,7 +79,11 @@ class UdpSocket:
         return (str(host), int(port))
 
     def writer(self, address: Address | None) -> DatagramWriter:
-        return DatagramWriter(self.sock, address)
+        """Writes to ``address`` (None: the udpout destination)."""
+        target = address if address is not None else self.destination
+        if target is None:
+            raise ValueError(f"{self.spec.url}: a udpin output writes to a client's address")
+        return DatagramWriter(self.sock, target)
 
     def receive(self) -> tuple[bytes, Address] | None:
         """The next datagram and its sender, or None when nothing waits; raises ``OSError``
@@ -98,7 +97,7 @@ class UdpSocket:
                 continue  # a udpout destination that is not listening (yet): not an error
             address: Address = (str(sender[0]), int(sender[1]))
             if self.destination is not None and address != self.destination:
-                continue  # a connected socket gets nothing else; never trust that blindly
+                continue  # a udpout output takes packets from its destination only
             return data, address
 
     def close(self) -> None:
