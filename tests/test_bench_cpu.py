@@ -8,25 +8,14 @@ never compared with their targets here (that is the benchmark's job).
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 from types import ModuleType
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "cpu.py"
+from bench_loader import load_bench
 
 
 def load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_cpu", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while being built
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
-    return module
+    return load_bench("cpu")
 
 
 def test_pty_measurement_carries_every_frame_and_is_judged() -> None:

@@ -8,29 +8,18 @@ measured, never against their targets.
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
-from pathlib import Path
 from types import ModuleType
 
 import pytest
+from bench_loader import load_bench
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "soak.py"
 SAMPLES = 3000
 """``--short``: 3 s of samples at 1 kHz."""
 
 
 def load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_soak", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while being built
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
-    return module
+    return load_bench("soak")
 
 
 def table(out: str) -> dict[str, list[str]]:

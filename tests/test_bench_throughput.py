@@ -5,17 +5,15 @@ Behaviour only: the rows and their numbers are checked, never how fast anything 
 
 from __future__ import annotations
 
-import importlib.util
 import re
 import sys
-from pathlib import Path
 from types import ModuleType
 
 import pytest
+from bench_loader import load_bench
 
 from bridge.fusion import estimator_names
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "throughput.py"
 ROW = re.compile(r"^(?P<stage>\S.*?)\s{2,}(?P<us>\d+\.\d+)\s+(?P<rate>\d[\d,]*)$")
 HEADROOM = re.compile(
     r"^\s+(?P<stage>pipeline \S+)\s+200 Hz:\s+(?P<h200>[\d.]+)x\s+1000 Hz:\s+(?P<h1k>[\d.]+)x$"
@@ -23,15 +21,7 @@ HEADROOM = re.compile(
 
 
 def load_script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_throughput", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while being built
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
-    return module
+    return load_bench("throughput")
 
 
 def test_short_run_prints_a_row_for_every_stage_and_estimator(
