@@ -54,14 +54,7 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     cal.add_argument("kind", choices=(*KINDS, "rollback"), help="which calibration")
-    cal.add_argument(
-        "--connect",
-        type=checks.connection_string,
-        default=DEFAULT_CONNECT,
-        metavar="URL",
-        help="the bridge",
-    )
-    checks.add_signing_key(cal, "sign what is sent to a bridge that has signing on")
+    _add_connection(cal)
     cal.add_argument(
         "--turns",
         type=checks.int_in(1, max_turns),
@@ -99,17 +92,22 @@ def add_remote_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     par.add_argument("action", choices=("list", "get", "set"))
     par.add_argument("name", nargs="?", type=checks.param_name, help="parameter name (get, set)")
     par.add_argument("value", nargs="?", type=checks.finite_number, help="new value (set)")
+    _add_connection(par)
     par.add_argument(
+        "--timeout", type=checks.positive_seconds, default=10.0, help="seconds to wait (10)"
+    )
+
+
+def _add_connection(parser: argparse.ArgumentParser) -> None:
+    """Where the bridge is, and the key to sign with when it has signing on."""
+    parser.add_argument(
         "--connect",
         type=checks.connection_string,
         default=DEFAULT_CONNECT,
         metavar="URL",
         help="the bridge",
     )
-    checks.add_signing_key(par, "sign what is sent to a bridge that has signing on")
-    par.add_argument(
-        "--timeout", type=checks.positive_seconds, default=10.0, help="seconds to wait (10)"
-    )
+    checks.add_signing_key(parser, "sign what is sent to a bridge that has signing on")
 
 
 def cmd_remote(args: argparse.Namespace) -> int:

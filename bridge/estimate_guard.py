@@ -14,23 +14,12 @@ import logging
 import numpy as np
 
 from bridge.fusion.interface import Estimator
-from bridge.records import Estimate, ImuSample
+from bridge.records import ImuSample
 
 log = logging.getLogger(__name__)
 
 _FAILURES = (ValueError, ArithmeticError, np.linalg.LinAlgError)
 """What an estimator raises on a state gone non-finite (normalising a NaN quaternion...)."""
-
-
-def finite(estimate: Estimate) -> bool:
-    """The attitude, rates, velocity and position an estimate publishes are all finite."""
-    return bool(
-        np.isfinite(estimate.quaternion).all()
-        and np.isfinite(estimate.euler_rad).all()
-        and np.isfinite(estimate.rates_rads).all()
-        and np.isfinite(estimate.velocity_mps).all()
-        and np.isfinite(estimate.position_m).all()
-    )
 
 
 def _update(estimator: Estimator, sample: ImuSample, dt_s: float) -> bool:

@@ -19,15 +19,20 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from bridge.clock import BridgeClock
 from bridge.mavlink import mavutil
 from bridge.mavlink.endpoint import EndpointSettings
 from bridge.pipeline import Pipeline
+from bridge.records import Estimate
 from bridge.settings import PipelineSettings
 from bridge.sim.arduino import SimulatedArduino
 from bridge.source_factory import SourceSettings, open_source
 
 REPO = Path(__file__).resolve().parents[1]
+BROAD = REPO.parent / "shared" / "data" / "broad"
+"""The BROAD trials beside the checkout, as bench/README.md describes (tests skip without)."""
 TIMEOUT_S = 30.0
 """Bound on any wait for the bridge, in wall-clock seconds: far longer than a loaded machine
 needs, so it only ends a test that hangs."""
@@ -218,3 +223,15 @@ def raised_within(seconds: float, action: Callable[[], object]) -> BaseException
     thread.join(seconds)
     assert not thread.is_alive(), "blocked (a FIFO waited on?)"
     return found[0] if found else None
+
+
+def estimate_is_finite(estimate: Estimate) -> bool:
+    """The slow, obvious reference for ``Estimator.outputs_finite`` and the estimate guard:
+    the attitude, rates, velocity and position of ``estimate`` are all finite."""
+    return bool(
+        np.isfinite(estimate.quaternion).all()
+        and np.isfinite(estimate.euler_rad).all()
+        and np.isfinite(estimate.rates_rads).all()
+        and np.isfinite(estimate.velocity_mps).all()
+        and np.isfinite(estimate.position_m).all()
+    )

@@ -8,8 +8,9 @@ import math
 
 import numpy as np
 import pytest
+from bridge_harness import estimate_is_finite as finite
 
-from bridge.estimate_guard import finite, guarded_update
+from bridge.estimate_guard import guarded_update
 from bridge.fusion.interface import create_estimator
 from bridge.records import ImuSample
 

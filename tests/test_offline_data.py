@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bridge_harness import BROAD
 
 from bench.replay_speed import write_sim_capture
 from bridge.offline_data import (
@@ -19,8 +20,6 @@ from bridge.offline_data import (
     read_sensor_csv,
 )
 from bridge.sources.base import SourceError
-
-BROAD = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
 
 
 def write_npz(path: Path, n: int = 50, rate_hz: float = 100.0, **override: object) -> None:

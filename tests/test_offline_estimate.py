@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bridge_harness import BROAD
 
 from bench.peers import OurEstimator
 from bridge import broad_metric
@@ -18,7 +19,6 @@ from bridge.estimate_csv import HEADER, read_estimate_csv
 from bridge.offline_data import SENSOR_CSV_HEADER, read_broad_npz
 from bridge.offline_estimate import run_estimator
 
-BROAD = Path(__file__).resolve().parents[2] / "shared" / "data" / "broad"
 RATE_HZ = 100.0
 
 

@@ -4,10 +4,10 @@ obvious versions: the output properties one by one and the flag members or-ed to
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
+from bridge_harness import BROAD
 from fusion_data import DT_S, RATE_HZ, simulated_samples
 
 from bridge.fusion.base import assemble_estimate
@@ -98,10 +98,6 @@ def test_snapshots_follow_reset_and_set_state_and_own_their_arrays():
     est.update(*samples[0], DT_S)  # initialises: tilt and heading covariance set
     assert_same(est.estimate(4.0), reference_estimate(est, 4.0))
     assert est.estimate(4.0).attitude_covariance[0, 0] > 0.0
-
-
-BROAD = Path(__file__).resolve().parents[3] / "shared" / "data" / "broad"
-"""The BROAD trials beside the checkout, as bench/README.md describes (skipped when absent)."""
 
 
 @pytest.mark.skipif(not BROAD.is_dir(), reason=f"no BROAD data at {BROAD} (see bench/README.md)")

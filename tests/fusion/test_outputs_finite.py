@@ -7,9 +7,9 @@ import dataclasses
 import math
 
 import pytest
+from bridge_harness import estimate_is_finite as finite
 from fusion_data import DT_S, RATE_HZ, simulated_samples
 
-from bridge.estimate_guard import finite
 from bridge.fusion.interface import Estimator, create_estimator, estimator_names
 
 CORRUPTIONS = {
