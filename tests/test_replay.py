@@ -112,10 +112,14 @@ def test_live_run_replays_to_identical_attitude(tmp_path: Path) -> None:
         i = bisect_left(times, t_s)
         near = min((j for j in (i - 1, i) if 0 <= j < len(rows)), key=lambda j: abs(times[j] - t_s))
         assert abs(times[near] - t_s) < 0.0015, f"no replayed sample at {t_s:.4f} s"
-        row = rows[near]
+        # The time base never steps back: a first sample that arrived late lends its stamp to
+        # the next one, so a time may name more than one sample, and the message is one of them.
+        same_time = [row for row in rows if row.time_s == times[near]]
         live_deg = [math.degrees(v) for v in (msg.roll, msg.pitch, msg.yaw)]
         # ATTITUDE carries float32 radians: equal to its precision, not to the CSV's.
-        assert row.euler_deg == pytest.approx(live_deg, abs=2e-4), f"at {t_s:.4f} s"
+        assert any(row.euler_deg == pytest.approx(live_deg, abs=2e-4) for row in same_time), (
+            f"at {t_s:.4f} s: {live_deg} is none of {[row.euler_deg for row in same_time]}"
+        )
         yaws.append(live_deg[2])
     assert max(yaws) - min(yaws) > 1.0, "the handheld device never turned: nothing compared"
 
