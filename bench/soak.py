@@ -388,9 +388,13 @@ class FrameMatcher:
 
 
 class GoodClient:
-    """A pymavlink ground station on the bridge's udpin port that wants RAW_IMU at 1 kHz."""
+    """A pymavlink ground station on the bridge's udpin port that wants RAW_IMU every
+    ``raw_imu_interval_us`` (1 kHz unless told), or at the bridge's default rate (None: it asks
+    for nothing, as a ground station that leaves the rates alone)."""
 
-    def __init__(self, port: int, key: bytes | None) -> None:
+    def __init__(
+        self, port: int, key: bytes | None, raw_imu_interval_us: int | None = IMU_INTERVAL_US
+    ) -> None:
         self.conn: Any = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{port}",
             source_system=CLIENT_SYSTEM,
@@ -403,7 +407,8 @@ class GoodClient:
         # machine is not counted as the bridge losing samples (the kernel may cap it lower).
         self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, CLIENT_RCVBUF_BYTES)
         self.fd: int = self.conn.port.fileno()
-        self.interval_acked = False
+        self.raw_imu_interval_us = raw_imu_interval_us
+        self.interval_acked = raw_imu_interval_us is None
         self.heard_bridge = False
         self.sys_status: dict[str, int] | None = None
         self.sys_status_s = -math.inf
@@ -424,7 +429,7 @@ class GoodClient:
                 mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
                 0,
                 mavlink2.MAVLINK_MSG_ID_RAW_IMU,
-                IMU_INTERVAL_US,
+                self.raw_imu_interval_us,
                 0,
                 0,
                 0,

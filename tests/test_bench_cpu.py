@@ -20,15 +20,21 @@ def load_script() -> ModuleType:
 
 def test_pty_measurement_carries_every_frame_and_is_judged() -> None:
     cpu = load_script()
-    m = cpu.measure_pty(200.0, 1.0)
+    every = cpu.measure_pty(200.0, 1.0, every_sample=True)
     written = round((cpu.WARMUP_S + 1.0) * 200)
-    assert m.frames == written
-    assert m.matched == written
-    assert len(m.latencies_s) >= 200
-    assert all(math.isfinite(x) and x > 0 for x in m.latencies_s)
-    assert m.cpu_percent > 0
-    report = cpu.format_report([m], None)
-    rows = [line for line in report.splitlines() if "<=" in line]
-    assert len(rows) == 3
-    assert all(line.rstrip().endswith(("met", "MISSED")) for line in rows)
+    assert every.frames == written
+    assert every.matched == written
+    assert len(every.latencies_s) >= 200
+    assert all(math.isfinite(x) and x > 0 for x in every.latencies_s)
+    assert every.cpu_percent > 0
+    default = cpu.measure_pty(200.0, 1.0)
+    # The default RAW_IMU rate (50 Hz) carries one sample in four; each is matched.
+    assert default.frames == written
+    assert 0 < default.matched < written
+    assert len(default.latencies_s) > 0
+    assert all(math.isfinite(x) and x > 0 for x in default.latencies_s)
+    report = cpu.format_report([default, every], None)
+    judged = [line for line in report.splitlines() if "<=" in line]
+    assert len(judged) == 3, "only the run at the default rates is judged"
+    assert all(line.rstrip().endswith(("met", "MISSED")) for line in judged)
     assert f"{written}/{written}" in report
