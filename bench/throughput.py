@@ -514,6 +514,9 @@ def loop_stage(port: int, through_step: bool) -> Stage:
             estimator=DEFAULT_ESTIMATOR,
             calibration=BENCH_CALIBRATION,
             endpoint=endpoint_settings(port, None),
+            # Every frame as it arrives: the loop's cost per frame, without the waits that
+            # gather frames between streams (their gain is bench/cpu.py's to show).
+            read_hold_max_s=0.0,
         )
         clock = SampleClock()
         source = FrameReads(loop_frames(w.samples), clock)

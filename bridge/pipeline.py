@@ -24,6 +24,7 @@ from bridge.device_text import DeviceTextLimiter, TextOut
 from bridge.estimate_guard import guarded_update
 from bridge.fusion.interface import Estimator, create_estimator
 from bridge.link_diagnosis import InputWatch, describe
+from bridge.loop_timing import LoopTiming
 from bridge.mavlink.endpoint import MavlinkEndpoint
 from bridge.pipeline_control import ControlPlane
 from bridge.protocol.binary import encode_command
@@ -57,10 +58,6 @@ TEXT_RATE_TOLERANCE = 0.05
 """Text format: relative departure of the measured rate that rebuilds the estimator."""
 REPEAT_WARNING_S = 30.0
 """A fault that lasts (invalid samples, a non-finite estimate) is warned of at most this often."""
-SERVICE_INTERVAL_S = 0.004
-"""Seconds between the loop's services (MAVLink input, clock-driven streams, health): 250 Hz,
-fast enough that a command is answered and a 50 Hz stream goes out on time, slow enough that
-a 1 kHz device does not pay for them on every sample."""
 SNAPSHOT_MAX_AGE_S = 0.1
 """``last_estimate`` is at most this old (s of sample time) even when no message needs one."""
 
@@ -137,7 +134,6 @@ class Pipeline:
         self._first_sample_wait = math.nan
         self._last_mag_s = -math.inf
         self._last_health_s = -math.inf
-        self._next_service_s = -math.inf
         self._lost_window_mark = 0
         self._received_mark = 0
         self._warned_no_info = False
@@ -154,6 +150,7 @@ class Pipeline:
         self._invalid_sample_s = -math.inf
         self._last_warned: dict[str, float] = {}
         self._recording = (False, True)
+        self.timing = LoopTiming(settings.read_hold_max_s, settings.read_timeout_s)
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -182,23 +179,16 @@ class Pipeline:
             self.close()
 
     def step(self) -> None:
-        """One turn of the loop: read what the device sent and process it as it comes; service
-        MAVLink, the link's health and the device's texts when they are due.
-
-        Samples are published from ``process`` the moment they are decoded; what does not
-        carry a sample (reading the MAVLink inputs, the clock-driven streams, health checks)
-        runs after a read that brought nothing, and otherwise once ``SERVICE_INTERVAL_S`` has
-        passed since the last time: the read waits no longer than that, so it runs at least
-        that often whether data flows or not, and at 1 kHz the samples no longer pay those
-        fixed costs one by one."""
-        now = self.clock()
-        wait_s = min(self.settings.read_timeout_s, max(0.0, self._next_service_s - now))
+        """One turn of the loop: read what the device sent and process it; service MAVLink,
+        the link's health and the device's texts when they are due (``bridge.loop_timing``:
+        while no stream is due, bytes are left waiting so that one wake-up takes several
+        frames; the sample a message carries is still processed as it arrives)."""
+        wait_s = self.timing.before_read(self.clock(), self.endpoint.quiet_until_s())
         data = self.source.read(wait_s)
         now = self.clock()
         if data:
             self.process(data, now)
-        if not data or now >= self._next_service_s:
-            self._next_service_s = now + SERVICE_INTERVAL_S
+        if self.timing.service_due(now, bool(data), wait_s):
             self._service(now)
 
     def _service(self, now: float) -> None:

@@ -303,8 +303,11 @@ def run_replay(
     if not outputs and replay.tlog_path is not None:
         discard = _sink_socket()
         outputs = (f"udpout:127.0.0.1:{discard.getsockname()[1]}",)
+    # The clock is the capture's, moved by each record: a hold would sleep in wall time.
     settings = dataclasses.replace(
-        settings, endpoint=dataclasses.replace(settings.endpoint, outputs=outputs)
+        settings,
+        endpoint=dataclasses.replace(settings.endpoint, outputs=outputs),
+        read_hold_max_s=0.0,
     )
     clock = VirtualClock()
     progress = ProgressLine(

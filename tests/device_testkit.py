@@ -73,6 +73,7 @@ class HandFed:
         base = PipelineSettings(
             fmt=fmt,
             read_timeout_s=0.0,
+            read_hold_max_s=0.0,
             endpoint=EndpointSettings(outputs=(f"udpout:127.0.0.1:{self.listener.port}",)),
         )
         self.pipeline = Pipeline(

@@ -275,14 +275,15 @@ def test_loop_services_at_a_bounded_rate_while_every_sample_goes_through(
     """At 1 kHz the loop's fixed work (MAVLink input, clock-driven streams, health) runs about
     every ``SERVICE_INTERVAL_S`` of the capture's time, not once per frame, and no sample is
     skipped for it. The replay's virtual clock makes the count exact run to run."""
-    from bridge.pipeline import SERVICE_INTERVAL_S
+    from bridge.loop_timing import SERVICE_INTERVAL_S
     from bridge.replay import ReplaySource, VirtualClock
 
     path = tmp_path / "fast.cap"
     assert bench.write_sim_capture(path, 1000.0, 2.0) == 2000
     clock = VirtualClock()
     source = ReplaySource(path, clock)
-    pipeline = Pipeline(source, PipelineSettings(), clock=clock)
+    # Every frame read as it comes (a hold would sleep in wall time beside a virtual clock).
+    pipeline = Pipeline(source, PipelineSettings(read_hold_max_s=0.0), clock=clock)
     ticks: list[float] = []
     real_tick = pipeline.endpoint.tick
 

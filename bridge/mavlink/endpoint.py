@@ -198,9 +198,8 @@ class MavlinkEndpoint:
         self.close()
 
     def attach_tlog(self, writer: TlogWriter | None) -> None:
-        """Log every packet sent and received from now on in ``writer`` (None: stop logging).
-        The writer stamps each packet with its own clock; its owner closes it. Attach before
-        ``open`` to log from the first HEARTBEAT."""
+        """Log every packet sent and received from now on in ``writer`` (None: stop), stamped
+        on its clock; its owner closes it. Attach before ``open`` to log the first HEARTBEAT."""
         self._traffic.writer = writer
 
     def set_sample_rate(self, rate_hz: float) -> None:
@@ -398,6 +397,12 @@ class MavlinkEndpoint:
             self.send(link, chunk)
 
     # internals
+
+    def quiet_until_s(self) -> float:
+        """Earliest end of a client's sample-driven quiet window (``StreamSchedule``); +inf
+        with no client or while closed, -inf when one is not known."""
+        clients = self._clients() if self._open else ()
+        return min((c.schedule.quiet_until_s() for c in clients), default=math.inf)
 
     def _clients(self) -> list[Client]:
         """Every client of every output, in output order."""

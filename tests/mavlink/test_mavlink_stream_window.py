@@ -3,6 +3,8 @@ against the obvious reference: asking ``due`` of every stream at every check."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -81,3 +83,47 @@ def test_a_new_interval_is_due_at_the_next_check() -> None:
     schedule.set_interval(attitude, 0.005)
     assert schedule.due_ids(0.005, sample_driven=True) == (attitude,)
     assert schedule.due_ids(0.010, sample_driven=True) == (attitude,)
+
+
+@pytest.mark.parametrize("sample_rate_hz", [200.0, 1000.0])
+@pytest.mark.parametrize("seed", [4, 5])
+def test_quiet_until_is_exactly_when_the_next_stream_falls_due(
+    sample_rate_hz: float, seed: int
+) -> None:
+    """The read loop leaves bytes waiting until ``quiet_until_s``: no stream may be due for a
+    sample stamped before it, and one is due just after it (the window is tight)."""
+    import copy
+
+    rng = np.random.default_rng(seed)
+    period_s = 1.0 / sample_rate_hz
+    rates = dict(RATES_HZ)
+    for msg_id, rate_hz in zip(
+        SAMPLE_IDS, (50.0, 50.0, 10.0, 33.0, 0.0, 1.0, 7.0, 50.0), strict=True
+    ):
+        rates[msg_id] = rate_hz
+    schedule = StreamSchedule(rates, period_s, min_clock_interval_s=0.02)
+    t, checked = 0.0, 0
+    for _ in range(3000):
+        t += period_s * (1.0 + rng.uniform(-0.3, 0.3))
+        schedule.due_ids(t, sample_driven=True)
+        until_s = schedule.quiet_until_s()
+        if not math.isfinite(until_s):
+            continue
+        checked += 1
+        for probe_s in (t, (t + until_s) / 2, until_s - 1e-5):
+            if probe_s < t:
+                continue
+            reference = copy.deepcopy(schedule)
+            assert not [i for i in SAMPLE_IDS if reference.due(i, probe_s)], (t, probe_s)
+        reference = copy.deepcopy(schedule)
+        assert [i for i in SAMPLE_IDS if reference.due(i, until_s + 1e-5)], (t, until_s)
+    assert checked > 1000
+
+
+def test_quiet_until_is_unknown_with_a_stream_on_every_sample() -> None:
+    rates = {msg_id: 50.0 for msg_id in SAMPLE_IDS}
+    rates[SAMPLE_IDS[0]] = 1000.0
+    schedule = StreamSchedule(rates, 0.001)
+    for k in range(10):
+        schedule.due_ids(k * 0.001, sample_driven=True)
+        assert schedule.quiet_until_s() == -math.inf

@@ -1,0 +1,75 @@
+"""When the pipeline's loop reads the device and when it does its fixed work.
+
+A wake-up costs more than a frame: after a sleep, caches are cold, and building and sending
+five MAVLink messages takes several times as long as in a busy loop (on the 2-core machine of
+the README's figures, about ten times after 20 ms asleep). So the loop wakes as seldom as its
+promises allow:
+
+- While no sample-driven stream is due for the samples coming in (the endpoint's
+  ``quiet_until_s``), the device's bytes are left waiting, up to ``max_hold_s``, and then taken
+  in one read. From ``HOLD_LEAD_S`` before a stream falls due, the read waits on the device
+  again, so the sample a message carries is processed the moment it arrives. A ground station
+  asking for every sample keeps the loop reading each frame as it comes.
+- The fixed work (MAVLink input, clock-driven streams, health) runs every
+  ``SERVICE_INTERVAL_S``; when the loop wakes from a hold with it due within
+  ``SERVICE_EARLY_S``, it runs then, one wake-up less.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+HOLD_LEAD_S = 0.001
+"""The read waits on the device again this long (s) before a stream falls due: a sample is
+stamped no later than it arrives, and a sleep may overrun."""
+SERVICE_INTERVAL_S = 0.01
+"""Seconds between the loop's services: 100 Hz, fast enough that a command is answered at once
+and a clock-driven stream at its cap (``clock_stream_max_hz``, 50 Hz) goes out on time, slow
+enough that the loop can sleep between them while frames gather."""
+SERVICE_EARLY_S = 0.005
+"""A service due within this long (s) runs in the turn that woke from a hold."""
+
+
+class LoopTiming:
+    """The loop's read waits and service times. ``max_hold_s`` (0: no holds) and
+    ``read_timeout_s`` come from the pipeline's settings; ``sleep`` is the hold's (wall-clock)
+    sleep, so the clock it is used with must be the wall clock's too."""
+
+    def __init__(
+        self,
+        max_hold_s: float,
+        read_timeout_s: float,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.max_hold_s = max_hold_s
+        self.read_timeout_s = read_timeout_s
+        self._sleep = sleep
+        self.next_service_s = -math.inf
+        self._held = False
+        self.holds = 0
+        """Turns that left the bytes waiting (for the benchmarks and tests)."""
+
+    def before_read(self, now_s: float, quiet_until_s: float) -> float:
+        """Sleep through a hold if one is due now; how long the read may then wait (s)."""
+        hold_s = 0.0
+        if self.max_hold_s > 0.0:
+            until_s = min(quiet_until_s - HOLD_LEAD_S, self.next_service_s)
+            if until_s > now_s:
+                hold_s = min(until_s - now_s, self.max_hold_s)
+        self._held = hold_s > 0.0
+        if self._held:
+            self.holds += 1
+            self._sleep(hold_s)
+            return 0.0
+        return min(self.read_timeout_s, max(0.0, self.next_service_s - now_s))
+
+    def service_due(self, now_s: float, got_data: bool, waited_s: float) -> bool:
+        """After the read: whether the fixed work runs now (it is due, due soon after a hold,
+        or a read that waited brought nothing); if so, the next one is scheduled."""
+        early_s = SERVICE_EARLY_S if self._held else 0.0
+        if now_s >= self.next_service_s - early_s or (not got_data and waited_s > 0.0):
+            self.next_service_s = now_s + SERVICE_INTERVAL_S
+            return True
+        return False

@@ -1,0 +1,102 @@
+"""``bridge.loop_timing``: the loop leaves the device's bytes waiting only while no stream is
+due, never past the next stream or service, and the pipeline still takes every sample.
+
+The unit tests drive ``LoopTiming`` with a recorded sleep; the end-to-end test runs the
+pipeline on the simulated device at 1 kHz over a real pty, with a real pymavlink listener.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+from bridge_harness import Listener, RunningBridge
+
+from bridge.clock import BridgeClock
+from bridge.loop_timing import HOLD_LEAD_S, SERVICE_EARLY_S, SERVICE_INTERVAL_S, LoopTiming
+from bridge.mavlink.endpoint import EndpointSettings
+from bridge.pipeline import Pipeline
+from bridge.settings import PipelineSettings
+from bridge.source_factory import SourceSettings, open_source
+
+
+def timing(max_hold_s: float = 0.01) -> tuple[LoopTiming, list[float]]:
+    slept: list[float] = []
+    return LoopTiming(max_hold_s, read_timeout_s=0.01, sleep=slept.append), slept
+
+
+def test_no_hold_before_the_first_service_or_when_holds_are_off() -> None:
+    loop, slept = timing()
+    assert loop.before_read(1.0, quiet_until_s=2.0) == 0.0  # the first service is due now
+    off, off_slept = timing(max_hold_s=0.0)
+    off.next_service_s = 1.5
+    assert off.before_read(1.0, quiet_until_s=2.0) == 0.01  # waits on the device instead
+    assert slept == [] and off_slept == []
+
+
+def test_a_hold_ends_before_the_next_stream_and_the_next_service() -> None:
+    loop, slept = timing(max_hold_s=0.05)
+    loop.next_service_s = 1.0 + SERVICE_INTERVAL_S
+    # A stream due in 4 ms: held until HOLD_LEAD_S before it, then the read takes all at once.
+    assert loop.before_read(1.0, quiet_until_s=1.004) == 0.0
+    assert math.isclose(slept[-1], 0.004 - HOLD_LEAD_S)
+    # No stream due for long: held until the service.
+    loop.before_read(1.0, quiet_until_s=math.inf)
+    assert math.isclose(slept[-1], SERVICE_INTERVAL_S)
+    assert loop.holds == 2
+
+
+def test_no_hold_when_a_stream_is_due_now_or_unknown() -> None:
+    loop, slept = timing()
+    loop.next_service_s = 1.01
+    assert loop.before_read(1.0, quiet_until_s=1.0005) == 0.01  # inside the lead: read now
+    assert loop.before_read(1.0, quiet_until_s=-math.inf) == 0.01  # every sample is due
+    assert slept == [] and loop.holds == 0
+
+
+def test_the_hold_is_capped() -> None:
+    loop, slept = timing(max_hold_s=0.002)
+    loop.next_service_s = 5.0
+    loop.before_read(1.0, quiet_until_s=4.0)
+    assert slept == [0.002]
+
+
+def test_service_runs_early_only_after_a_hold() -> None:
+    loop, _ = timing()
+    loop.next_service_s = 1.0
+    now = 1.0 - SERVICE_EARLY_S / 2
+    loop.before_read(now, quiet_until_s=-math.inf)  # read at once: no hold
+    assert not loop.service_due(now, got_data=True, waited_s=0.0)
+    loop.before_read(now - 0.003, quiet_until_s=math.inf)  # a hold
+    assert loop.service_due(now, got_data=True, waited_s=0.0)
+    assert math.isclose(loop.next_service_s, now + SERVICE_INTERVAL_S)
+    # A read that waited and brought nothing: the service runs (the device may be silent).
+    assert loop.service_due(now + 0.001, got_data=False, waited_s=0.001)
+
+
+def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: Path) -> None:
+    clock = BridgeClock()
+    opened = open_source(
+        SourceSettings(sim="python", sim_rate_hz=1000.0, sim_link_path=str(tmp_path / "imu")),
+        clock,
+    )
+    listener = Listener()
+    settings = PipelineSettings(
+        endpoint=EndpointSettings(outputs=(f"udpout:127.0.0.1:{listener.port}",))
+    )
+    with opened:
+        pipeline = Pipeline(opened.source, settings, clock=clock)
+        bridge = RunningBridge(pipeline).start()
+        try:
+            got = listener.collect_until("100 ATTITUDE", lambda got: len(got.of("ATTITUDE")) >= 100)
+        finally:
+            bridge.stop()
+            listener.close()
+    assert pipeline.timing.holds > 0
+    assert pipeline.decoder.stats.frames_corrupt == 0
+    assert pipeline.decoder.stats.samples_lost == 0
+    # ATTITUDE (50 Hz) still carries a sample every 20 ms of sample time, none skipped.
+    stamps = [msg.time_boot_ms for msg in got.of("ATTITUDE")]
+    steps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert all(18 <= step <= 22 for step in steps[5:]), steps
