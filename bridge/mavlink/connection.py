@@ -225,26 +225,44 @@ class ReadResult:
     """Byte runs pymavlink could not parse (bad CRC, garbage, truncated packets)."""
     errors: list[str] | None = None
     """I/O errors met while reading (the connection stays open)."""
+    skipped: int = 0
+    """Datagrams of one whole packet whose message the caller did not want, left unparsed."""
 
 
-def read_pending(conn: Any, max_messages: int = 512) -> ReadResult:
+def read_pending(
+    conn: Any, max_messages: int = 512, wanted: frozenset[int] | None = None
+) -> ReadResult:
     """Read every message already waiting on ``conn`` without blocking.
 
     ``max_messages`` bounds one drain so a flood cannot starve the caller; the rest waits for the
-    next call. Garbage never raises: it is counted in ``bad_packets``.
+    next call. Garbage never raises: it is counted in ``bad_packets``. On UDP, with ``wanted``
+    (message ids), a datagram that holds exactly one packet of another message is skipped
+    from its header alone (``skipped``): parsing telemetry nobody reads costs more than it.
     """
     if isinstance(conn, mavutil.mavudp):
-        return _read_datagrams(conn, max_messages)
+        return _read_datagrams(conn, max_messages, wanted)
     return _read_stream(conn, max_messages)
 
 
-def _read_datagrams(conn: Any, max_messages: int) -> ReadResult:
+def single_packet_id(data: bytes) -> int | None:
+    """The message id of a datagram that is exactly one MAVLink packet (by its header's
+    length), else None. MAVLink 2: 10-byte header, payload, 2-byte CRC, 13-byte signature when
+    incompat flag 1 is set; MAVLink 1: 6-byte header, payload, CRC."""
+    if len(data) >= 12 and data[0] == 0xFD:
+        size = 12 + data[1] + (13 if data[2] & 0x01 else 0)
+        return data[7] | data[8] << 8 | data[9] << 16 if len(data) == size else None
+    if len(data) >= 8 and data[0] == 0xFE:
+        return data[5] if len(data) == 8 + data[1] else None
+    return None
+
+
+def _read_datagrams(conn: Any, max_messages: int, wanted: frozenset[int] | None) -> ReadResult:
     """UDP: every datagram is parsed on its own. pymavlink's parser keeps a partial packet for
     the next read, which on a serial line is right but on UDP lets one truncated datagram
     swallow the valid packet in the next one."""
     result = ReadResult(messages=[])
     parser = conn.mav
-    while len(result.messages) + result.bad_packets < max_messages:
+    while len(result.messages) + result.bad_packets + result.skipped < max_messages:
         try:
             data = conn.recv()
         except OSError as exc:
@@ -252,6 +270,11 @@ def _read_datagrams(conn: Any, max_messages: int) -> ReadResult:
             break
         if not data:
             break
+        if wanted is not None:
+            msg_id = single_packet_id(data)
+            if msg_id is not None and msg_id not in wanted:
+                result.skipped += 1
+                continue
         for msg in parser.parse_buffer(data) or []:
             if msg.get_type() == "BAD_DATA":
                 result.bad_packets += 1

@@ -24,8 +24,10 @@ turn is confirmed with COMMAND_ACK command 0 result 1 in every style. A position
 still asks for ``reconfirm_s`` after a confirmation is confirmed again. A compass result waiting
 for acceptance (MAG_CAL_REPORT autosaved 0) is accepted with MAV_CMD_DO_ACCEPT_MAG_CAL.
 
-Every message read is dispatched (``recv_match(type=...)`` would throw the others away); waits
-are bounded (``poll_s``), so ``stop()`` returns promptly. Times of the person's actions are the
+Every message of the kinds above is dispatched (``recv_match(type=...)`` would throw the others
+away); the bridge's telemetry is skipped by its header, unparsed. The operator looks every
+``poll_s`` (a person's reactions take tenths of a second) rather than waking for each datagram,
+so ``stop()`` also returns promptly. Times of the person's actions are the
 motion's simulated time; only the ground-station HEARTBEAT (``heartbeat_s``) runs on the wall
 clock, as it is what tells a bridge output of the udpin kind where to send.
 """
@@ -35,7 +37,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import select
 import socket
 import threading
 import time
@@ -59,6 +60,18 @@ DIALECT = "ardupilotmega"
 DEFAULT_OPERATOR_PORT = 14560
 """Where the operator listens by default (the bridge's default output is 14550, for a GCS)."""
 _VEHICLE_POS = mavlink2.MAV_CMD_ACCELCAL_VEHICLE_POS
+_WANTED = frozenset(
+    {
+        mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
+        mavlink2.MAVLINK_MSG_ID_STATUSTEXT,
+        mavlink2.MAVLINK_MSG_ID_COMMAND_LONG,
+        mavlink2.MAVLINK_MSG_ID_MAG_CAL_PROGRESS,
+        mavlink2.MAVLINK_MSG_ID_MAG_CAL_REPORT,
+    }
+)
+"""What ``_dispatch`` acts on; the bridge's telemetry is skipped unparsed."""
+_DRAIN_MAX = 512
+"""Datagrams read in one turn at most."""
 _POSITION_END = (mavlink2.ACCELCAL_VEHICLE_POS_SUCCESS, mavlink2.ACCELCAL_VEHICLE_POS_FAILED)
 
 
@@ -260,14 +273,17 @@ class SimOperator:
     def _run(self) -> None:
         try:
             while not self._stop.is_set():
-                result = read_pending(self._conn)
+                result = read_pending(self._conn, _DRAIN_MAX, _WANTED)
                 with self._lock:
                     self._counters.bad_packets += result.bad_packets
                     for msg in result.messages:
                         self._dispatch(msg)
                     self._housekeeping()
-                if not result.messages:
-                    select.select([self._conn.port], [], [], self.settings.poll_s)
+                if len(result.messages) + result.bad_packets + result.skipped < _DRAIN_MAX:
+                    # Drained: a person reacts in tenths of a second, so the next look can
+                    # wait ``poll_s`` (the socket holds what comes meanwhile) instead of
+                    # waking for each of the bridge's telemetry datagrams.
+                    self._stop.wait(self.settings.poll_s)
         except Exception:
             log.exception("simulated operator failed")
             raise

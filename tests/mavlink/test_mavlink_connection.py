@@ -240,3 +240,55 @@ def test_tcpin_serves_a_tcp_ground_station_and_survives_its_disconnect():
         assert endpoint.stats.packets_received == 1
     finally:
         endpoint.close()
+
+
+def test_single_packet_id_reads_the_header_of_one_whole_packet() -> None:
+    from bridge.mavlink import mavutil
+    from bridge.mavlink.connection import single_packet_id
+
+    mav2 = mavutil.mavlink.MAVLink(None, 1, 1)
+    attitude = mavutil.mavlink.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    packet = attitude.pack(mav2)
+    assert single_packet_id(packet) == mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE
+    mav2.signing.secret_key = bytes(32)
+    mav2.signing.sign_outgoing = True
+    mav2.signing.link_id = 1
+    signed = mavutil.mavlink.MAVLink_statustext_message(4, b"hello", 0, 0).pack(mav2)
+    assert single_packet_id(signed) == mavutil.mavlink.MAVLINK_MSG_ID_STATUSTEXT
+    mav1 = mavutil.mavlink.MAVLink(None, 1, 1)
+    mav1.WIRE_PROTOCOL_VERSION = "1.0"
+    heartbeat = mavutil.mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
+        mav1, force_mavlink1=True
+    )
+    assert single_packet_id(heartbeat) == mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT
+    # Two packets, a cut packet or garbage: not one whole packet, so parsed in full.
+    assert single_packet_id(packet + packet) is None
+    assert single_packet_id(packet[:-1]) is None
+    assert single_packet_id(b"\x00" * 20) is None
+    assert single_packet_id(b"") is None
+
+
+def test_read_pending_skips_unwanted_datagrams_by_their_header():
+    listener = open_connection("udpin:127.0.0.1:0", 255, 190)
+    try:
+        port = listener.port.getsockname()[1]
+        sender = mavlink2.MAVLink(None, 1, 1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:
+            for _ in range(5):
+                attitude = mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0)
+                out.sendto(attitude.pack(sender), ("127.0.0.1", port))
+            text = mavlink2.MAVLink_statustext_message(6, b"Place vehicle level", 0, 0)
+            out.sendto(text.pack(sender), ("127.0.0.1", port))
+        wanted = frozenset({mavlink2.MAVLINK_MSG_ID_STATUSTEXT})
+        got: list = []
+        skipped = 0
+        deadline = time.monotonic() + 2.0
+        while len(got) + skipped < 6 and time.monotonic() < deadline:
+            result = read_pending(listener, wanted=wanted)
+            got += result.messages
+            skipped += result.skipped
+            time.sleep(0.002)
+        assert [msg.get_type() for msg in got] == ["STATUSTEXT"]
+        assert skipped == 5
+    finally:
+        listener.close()
