@@ -11,8 +11,8 @@ promises allow:
   again, so the sample a message carries is processed the moment it arrives. A ground station
   asking for every sample keeps the loop reading each frame as it comes.
 - The fixed work (MAVLink input, clock-driven streams, health) runs every
-  ``SERVICE_INTERVAL_S``; when the loop wakes from a hold with it due within
-  ``SERVICE_EARLY_S``, it runs then, one wake-up less.
+  ``SERVICE_INTERVAL_S`` and after a read that brought nothing; when the loop wakes from a
+  hold with it due within ``SERVICE_EARLY_S``, it runs then, one wake-up less.
 """
 
 from __future__ import annotations
@@ -65,11 +65,12 @@ class LoopTiming:
             return 0.0
         return min(self.read_timeout_s, max(0.0, self.next_service_s - now_s))
 
-    def service_due(self, now_s: float, got_data: bool, waited_s: float) -> bool:
+    def service_due(self, now_s: float, got_data: bool) -> bool:
         """After the read: whether the fixed work runs now (it is due, due soon after a hold,
-        or a read that waited brought nothing); if so, the next one is scheduled."""
+        or the read brought nothing: a silent device still gets its health checked and
+        MAVLink served); if so, the next one is scheduled."""
         early_s = SERVICE_EARLY_S if self._held else 0.0
-        if now_s >= self.next_service_s - early_s or (not got_data and waited_s > 0.0):
+        if now_s >= self.next_service_s - early_s or not got_data:
             self.next_service_s = now_s + SERVICE_INTERVAL_S
             return True
         return False

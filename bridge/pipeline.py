@@ -188,7 +188,7 @@ class Pipeline:
         now = self.clock()
         if data:
             self.process(data, now)
-        if self.timing.service_due(now, bool(data), wait_s):
+        if self.timing.service_due(now, bool(data)):
             self._service(now)
 
     def _service(self, now: float) -> None:

@@ -67,12 +67,12 @@ def test_service_runs_early_only_after_a_hold() -> None:
     loop.next_service_s = 1.0
     now = 1.0 - SERVICE_EARLY_S / 2
     loop.before_read(now, quiet_until_s=-math.inf)  # read at once: no hold
-    assert not loop.service_due(now, got_data=True, waited_s=0.0)
+    assert not loop.service_due(now, got_data=True)
     loop.before_read(now - 0.003, quiet_until_s=math.inf)  # a hold
-    assert loop.service_due(now, got_data=True, waited_s=0.0)
+    assert loop.service_due(now, got_data=True)
     assert math.isclose(loop.next_service_s, now + SERVICE_INTERVAL_S)
-    # A read that waited and brought nothing: the service runs (the device may be silent).
-    assert loop.service_due(now + 0.001, got_data=False, waited_s=0.001)
+    # A read that brought nothing: the service runs (the device may be silent).
+    assert loop.service_due(now + 0.001, got_data=False)
 
 
 def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: Path) -> None:
