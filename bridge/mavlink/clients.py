@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from bridge.mavlink.rate_limit import TokenBucket
 from bridge.mavlink.streams import StreamSchedule
+from bridge.mavlink.udp_transport import DatagramWriter
 
 if TYPE_CHECKING:
     from bridge.mavlink.links import Link
@@ -84,6 +85,24 @@ class Client:
             return
         link.packets_sent += 1
         link.traffic.sent(msg)
+
+    def begin_datagram(self) -> bool:
+        """Gather what is sent until ``end_datagram`` into as few datagrams as hold it; False
+        (nothing to end) for a byte stream's far end, where writes go on as they come."""
+        writer = self.mav.file
+        if not isinstance(writer, DatagramWriter):
+            return False
+        writer.begin()
+        return True
+
+    def end_datagram(self) -> None:
+        """Send what ``begin_datagram`` gathered; a failure counts as the send's would."""
+        try:
+            self.mav.file.end()
+        except OSError as exc:
+            self.link.send_errors += 1
+            if self.link.send_errors == 1:
+                log.warning("sending on MAVLink connection %s failed: %s", self.name, exc)
 
     # commands.CommandLink
     def knows_stream(self, msg_id: int) -> bool:

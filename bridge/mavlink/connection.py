@@ -226,7 +226,7 @@ class ReadResult:
     errors: list[str] | None = None
     """I/O errors met while reading (the connection stays open)."""
     skipped: int = 0
-    """Datagrams of one whole packet whose message the caller did not want, left unparsed."""
+    """Packets of messages the caller did not want, left unparsed."""
 
 
 def read_pending(
@@ -236,24 +236,35 @@ def read_pending(
 
     ``max_messages`` bounds one drain so a flood cannot starve the caller; the rest waits for the
     next call. Garbage never raises: it is counted in ``bad_packets``. On UDP, with ``wanted``
-    (message ids), a datagram that holds exactly one packet of another message is skipped
-    from its header alone (``skipped``): parsing telemetry nobody reads costs more than it.
+    (message ids), the packets of other messages in a datagram of whole packets are skipped
+    by their headers alone (``skipped``): parsing telemetry nobody reads costs more than it.
     """
     if isinstance(conn, mavutil.mavudp):
         return _read_datagrams(conn, max_messages, wanted)
     return _read_stream(conn, max_messages)
 
 
-def single_packet_id(data: bytes) -> int | None:
-    """The message id of a datagram that is exactly one MAVLink packet (by its header's
-    length), else None. MAVLink 2: 10-byte header, payload, 2-byte CRC, 13-byte signature when
-    incompat flag 1 is set; MAVLink 1: 6-byte header, payload, CRC."""
-    if len(data) >= 12 and data[0] == 0xFD:
-        size = 12 + data[1] + (13 if data[2] & 0x01 else 0)
-        return data[7] | data[8] << 8 | data[9] << 16 if len(data) == size else None
-    if len(data) >= 8 and data[0] == 0xFE:
-        return data[5] if len(data) == 8 + data[1] else None
-    return None
+def split_packets(data: bytes) -> list[tuple[int, bytes]] | None:
+    """(message id, packet bytes) for each packet of a datagram made of whole MAVLink packets
+    back to back (by each header's length), else None. MAVLink 2: 10-byte header, payload,
+    2-byte CRC, 13-byte signature when incompat flag 1 is set; MAVLink 1: 6-byte header,
+    payload, CRC. Nothing is checked but the lengths: the parser checks the rest."""
+    packets: list[tuple[int, bytes]] = []
+    at, end = 0, len(data)
+    while at < end:
+        if data[at] == 0xFD and end - at >= 12:
+            size = 12 + data[at + 1] + (13 if data[at + 2] & 0x01 else 0)
+            msg_id = data[at + 7] | data[at + 8] << 8 | data[at + 9] << 16
+        elif data[at] == 0xFE and end - at >= 8:
+            size = 8 + data[at + 1]
+            msg_id = data[at + 5]
+        else:
+            return None
+        if at + size > end:
+            return None
+        packets.append((msg_id, data[at : at + size]))
+        at += size
+    return packets or None
 
 
 def _read_datagrams(conn: Any, max_messages: int, wanted: frozenset[int] | None) -> ReadResult:
@@ -271,10 +282,13 @@ def _read_datagrams(conn: Any, max_messages: int, wanted: frozenset[int] | None)
         if not data:
             break
         if wanted is not None:
-            msg_id = single_packet_id(data)
-            if msg_id is not None and msg_id not in wanted:
-                result.skipped += 1
-                continue
+            packets = split_packets(data)
+            if packets is not None:
+                kept = [packet for msg_id, packet in packets if msg_id in wanted]
+                result.skipped += len(packets) - len(kept)
+                if not kept:
+                    continue
+                data = b"".join(kept)
         for msg in parser.parse_buffer(data) or []:
             if msg.get_type() == "BAD_DATA":
                 result.bad_packets += 1

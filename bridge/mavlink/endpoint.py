@@ -48,6 +48,7 @@ from bridge.mavlink.endpoint_settings import (
 from bridge.mavlink.links import ConnectionStats, EndpointStats, Link, TrafficLog, open_link
 from bridge.mavlink.params import ParameterServer
 from bridge.mavlink.requests import EndpointRequest, ResetEstimator
+from bridge.mavlink.sample_streams import send_sample_streams
 from bridge.mavlink.signing_gate import SigningGate
 from bridge.mavlink.stream_requests import log_interval_request, request_data_stream
 from bridge.mavlink.streams import StreamSchedule
@@ -75,8 +76,6 @@ _MISSING = object()
 _CHANGE_PLAN = tuple(
     (row.msg_id, row.change_key) for row in registry.SAMPLE_ROWS if row.change_key is not None
 )
-_SAMPLE_PLAN = tuple((row.msg_id, row.mag_flagged, row.build) for row in registry.SAMPLE_ROWS)
-"""The sample rows unpacked once: ``publish`` runs this loop for every message it sends."""
 
 
 class MavlinkEndpoint:
@@ -274,27 +273,11 @@ class MavlinkEndpoint:
                 changed = (*changed, change_id)
         now_s = sample.time_s
         built: dict[tuple[int, bool], Any] = {}
+        one_datagram = self._settings.one_datagram_per_sample
         for link in self._clients():
-            schedule = link.schedule
-            due = schedule.due_ids(now_s, sample_driven=True)
-            if not due and not changed:
-                continue  # most samples: nothing due on this client
-            for msg_id, mag_flagged, build in _SAMPLE_PLAN:
-                if msg_id not in due and not (
-                    changed and msg_id in changed and schedule.interval_s(msg_id) is not None
-                ):
-                    continue
-                mag_updated = False
-                if mag_flagged:
-                    mag_updated = link.highres_mag_seq != state.mag_seq
-                    link.highres_mag_seq = state.mag_seq
-                key = (msg_id, mag_updated)
-                if key in built:
-                    msg = built[key]
-                else:
-                    msg = built[key] = build(state, now_s, mag_updated)
-                if msg is not None:
-                    link.send(msg)
+            due = link.schedule.due_ids(now_s, sample_driven=True)
+            if due or changed:  # most samples: nothing due on this client
+                send_sample_streams(link, due, changed, state, now_s, built, one_datagram)
 
     def tick(self) -> None:
         """Sends the clock-driven streams that are due, the paced parameter lists and the

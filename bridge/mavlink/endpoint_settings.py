@@ -38,6 +38,11 @@ class EndpointSettings:
     ground station may ask of a clock-driven stream (HEARTBEAT, SYS_STATUS, ...); sample-driven
     streams are capped at the device's sample rate.
 
+    ``one_datagram_per_sample``: on UDP, the messages of one sample go to a ground station in
+    one datagram (every MAVLink parser reads all the packets of a datagram: QGroundControl,
+    Mission Planner, MAVProxy, MAVSDK); False sends one packet per datagram, for a consumer
+    that decodes a datagram as a single packet.
+
     ``signing_key_file`` (empty: off) turns MAVLink 2 signing on with the key derived from the
     passphrase in that file (``bridge.mavlink.signing``): every packet sent is signed, and
     commands, parameter writes, calibration confirmations and stream requests are handled only
@@ -62,6 +67,7 @@ class EndpointSettings:
     accept_request_data_stream: bool = True
     clock_stream_max_hz: float = 50.0
     signing_key_file: str = ""
+    one_datagram_per_sample: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.outputs, str):

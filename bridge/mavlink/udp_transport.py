@@ -28,16 +28,39 @@ crowds out fewer of another's."""
 Address = tuple[str, int]
 
 
+MAX_DATAGRAM_BYTES = 1400
+"""Packets gathered into one datagram stay under this many bytes: below an Ethernet MTU with IP and
+UDP headers, so a datagram is never fragmented on the way."""
+
+
 class DatagramWriter:
-    """The ``file`` a client's pymavlink ``MAVLink`` object writes to: one datagram per
-    packet, to ``address``."""
+    """The ``file`` a client's pymavlink ``MAVLink`` object writes to, to ``address``: one
+    datagram per packet, or, between ``begin`` and ``end``, as few as hold the packets."""
 
     def __init__(self, sock: socket.socket, address: Address):
         self._sock = sock
         self._address = address
+        self._gathered: bytearray | None = None
 
     def write(self, data: bytes) -> None:
-        self._sock.sendto(data, self._address)
+        gathered = self._gathered
+        if gathered is None:
+            self._sock.sendto(data, self._address)
+            return
+        if gathered and len(gathered) + len(data) > MAX_DATAGRAM_BYTES:
+            self._sock.sendto(gathered, self._address)
+            gathered.clear()
+        gathered += data
+
+    def begin(self) -> None:
+        """Gather the packets written from now on."""
+        self._gathered = bytearray()
+
+    def end(self) -> None:
+        """Send what was gathered (``OSError`` as ``sendto`` raises it) and stop gathering."""
+        gathered, self._gathered = self._gathered, None
+        if gathered:
+            self._sock.sendto(gathered, self._address)
 
 
 class UdpSocket:

@@ -242,30 +242,32 @@ def test_tcpin_serves_a_tcp_ground_station_and_survives_its_disconnect():
         endpoint.close()
 
 
-def test_single_packet_id_reads_the_header_of_one_whole_packet() -> None:
+def test_split_packets_reads_the_headers_of_whole_packets() -> None:
     from bridge.mavlink import mavutil
-    from bridge.mavlink.connection import single_packet_id
+    from bridge.mavlink.connection import split_packets
 
     mav2 = mavutil.mavlink.MAVLink(None, 1, 1)
     attitude = mavutil.mavlink.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
     packet = attitude.pack(mav2)
-    assert single_packet_id(packet) == mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE
-    mav2.signing.secret_key = bytes(32)
-    mav2.signing.sign_outgoing = True
-    mav2.signing.link_id = 1
-    signed = mavutil.mavlink.MAVLink_statustext_message(4, b"hello", 0, 0).pack(mav2)
-    assert single_packet_id(signed) == mavutil.mavlink.MAVLINK_MSG_ID_STATUSTEXT
+    assert split_packets(packet) == [(mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, packet)]
+    signer = mavutil.mavlink.MAVLink(None, 1, 1)
+    signer.signing.secret_key = bytes(32)
+    signer.signing.sign_outgoing = True
+    signer.signing.link_id = 1
+    signed = mavutil.mavlink.MAVLink_statustext_message(4, b"hello", 0, 0).pack(signer)
     mav1 = mavutil.mavlink.MAVLink(None, 1, 1)
-    mav1.WIRE_PROTOCOL_VERSION = "1.0"
     heartbeat = mavutil.mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(
         mav1, force_mavlink1=True
     )
-    assert single_packet_id(heartbeat) == mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT
-    # Two packets, a cut packet or garbage: not one whole packet, so parsed in full.
-    assert single_packet_id(packet + packet) is None
-    assert single_packet_id(packet[:-1]) is None
-    assert single_packet_id(b"\x00" * 20) is None
-    assert single_packet_id(b"") is None
+    assert split_packets(packet + signed + heartbeat) == [
+        (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, packet),
+        (mavutil.mavlink.MAVLINK_MSG_ID_STATUSTEXT, signed),
+        (mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT, heartbeat),
+    ]
+    # A cut packet, garbage or nothing: not whole packets, so the parser gets it all.
+    assert split_packets(packet + packet[:-1]) is None
+    assert split_packets(b"\x00" * 20) is None
+    assert split_packets(b"") is None
 
 
 def test_read_pending_skips_unwanted_datagrams_by_their_header():
@@ -274,11 +276,13 @@ def test_read_pending_skips_unwanted_datagrams_by_their_header():
         port = listener.port.getsockname()[1]
         sender = mavlink2.MAVLink(None, 1, 1)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:
-            for _ in range(5):
-                attitude = mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0)
+            attitude = mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0)
+            for _ in range(3):
                 out.sendto(attitude.pack(sender), ("127.0.0.1", port))
             text = mavlink2.MAVLink_statustext_message(6, b"Place vehicle level", 0, 0)
-            out.sendto(text.pack(sender), ("127.0.0.1", port))
+            # One datagram of three packets: the wanted one in the middle is parsed alone.
+            gathered = attitude.pack(sender) + text.pack(sender) + attitude.pack(sender)
+            out.sendto(gathered, ("127.0.0.1", port))
         wanted = frozenset({mavlink2.MAVLINK_MSG_ID_STATUSTEXT})
         got: list = []
         skipped = 0

@@ -9,6 +9,7 @@ import threading
 import pytest
 from tui_testkit import WAIT_S, BridgeThread, free_udp_port, wait_for
 
+from bridge.mavlink.connection import split_packets
 from tui.client import MavlinkClient
 from tui.settings import ClientSettings
 
@@ -110,8 +111,8 @@ def is_heartbeat(datagram: bytes) -> bool:
 
 class DroppingRelay:
     """Forwards datagrams from 127.0.0.1:``listen_port`` to ``to_port``, dropping every
-    ``drop_every``-th one but HEARTBEATs (so the vehicle is never lost); the bridge sends one
-    MAVLink packet per datagram."""
+    ``drop_every``-th one but HEARTBEATs (so the vehicle is never lost; the bridge sends them
+    alone); ``dropped`` and ``forwarded`` count the MAVLink packets in those datagrams."""
 
     def __init__(self, to_port: int, drop_every: int):
         self._in = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -144,10 +145,13 @@ class DroppingRelay:
                 continue
             if not is_heartbeat(data):
                 n += 1
+            # A datagram may hold several packets (the messages of one sample): count packets,
+            # as the sequence numbers do.
+            packets = len(split_packets(data) or [data])
             if not is_heartbeat(data) and n % self._drop_every == 0:
-                self.dropped += 1
+                self.dropped += packets
             else:
-                self.forwarded += 1
+                self.forwarded += packets
                 self._out.sendto(data, self._to)
 
 
