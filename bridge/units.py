@@ -34,7 +34,9 @@ from bridge.records import (
 from bridge.rotations import DEFAULT_BOARD_ORIENTATION, ROTATION_NAMES, rotation_matrix
 from bridge.settings_meta import setting
 
-_MAG_INVALID = MagStatus.OVERFLOW | MagStatus.ERROR
+_MAG_NEW = int(MagStatus.NEW)
+_MAG_INVALID = int(MagStatus.OVERFLOW | MagStatus.ERROR)
+"""As plain ints: a flag test on the enum costs a Python call per sample."""
 _MAG_TO_ACCEL = np.array([mpu9250.mag_to_accel_axes(*e) for e in np.eye(3)]).T
 """``mpu9250.mag_to_accel_axes`` as a matrix (its columns are the images of the unit vectors)."""
 
@@ -85,6 +87,11 @@ class UnitConverter:
         self._accel_m = board * accel_scale
         per_axis = [mpu9250.asa_factor(a) * mpu9250.MAG_UT_PER_LSB_16BIT for a in asa]
         self._mag_m = board @ _MAG_TO_ACCEL @ np.diag(per_axis)
+        # The same matrices as nine floats: a 3x3 product of Python floats costs less than
+        # numpy's per-call overhead on a 3-vector.
+        self._gyro_rows = _rows(self._gyro_m)
+        self._accel_rows = _rows(self._accel_m)
+        self._mag_rows = _rows(self._mag_m)
 
     def set_device_info(self, info: DeviceInfo) -> None:
         """Use the ranges and ASA values the firmware reported."""
@@ -92,19 +99,39 @@ class UnitConverter:
         self._configure(info.gyro_fs_code, info.accel_fs_code, info.asa)
 
     def convert(self, raw: RawSample, time_s: float, dt_s: float) -> ImuSample:
-        status = raw.mag_status
+        status = int(raw.mag_status)
         mag = None
-        if status & MagStatus.NEW and not status & _MAG_INVALID:
-            mag = self._mag_m @ np.asarray(raw.mag, dtype=float)
+        if status & _MAG_NEW and not status & _MAG_INVALID:
+            mag = _product(self._mag_rows, raw.mag)
         temperature = (
             math.nan if raw.temperature is None else mpu9250.temperature_degc(raw.temperature)
         )
         return ImuSample(
             time_s=time_s,
             dt_s=dt_s,
-            gyro_rads=self._gyro_m @ np.asarray(raw.gyro, dtype=float),
-            accel_mps2=self._accel_m @ np.asarray(raw.accel, dtype=float),
+            gyro_rads=_product(self._gyro_rows, raw.gyro),
+            accel_mps2=_product(self._accel_rows, raw.accel),
             mag_ut=mag,
             temperature_c=temperature,
             raw=raw,
         )
+
+
+_Rows = tuple[float, float, float, float, float, float, float, float, float]
+
+
+def _rows(m: np.ndarray) -> _Rows:
+    a = [float(x) for x in m.reshape(9)]
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8])
+
+
+def _product(m: _Rows, v: tuple[int, int, int]) -> np.ndarray:
+    """``m @ v`` (m row-major), as a float array."""
+    x, y, z = v
+    return np.array(
+        (
+            m[0] * x + m[1] * y + m[2] * z,
+            m[3] * x + m[4] * y + m[5] * z,
+            m[6] * x + m[7] * y + m[8] * z,
+        )
+    )
