@@ -21,9 +21,10 @@ import math
 import time
 from collections.abc import Callable
 
-HOLD_LEAD_S = 0.001
-"""The read waits on the device again this long (s) before a stream falls due: a sample is
-stamped no later than it arrives, and a sleep may overrun."""
+HOLD_LEAD_S = 0.0003
+"""The read waits on the device again this long (s) before a stream falls due. A sample is
+stamped no later than it arrives, so this only covers a sleep's overrun; a longer lead wakes
+the loop once more for the frame before the due one (at 1 kHz, 1 ms cost 1.5 % of a core)."""
 SERVICE_INTERVAL_S = 0.01
 """Seconds between the loop's services: 100 Hz, fast enough that a command is answered at once
 and a clock-driven stream at its cap (``clock_stream_max_hz``, 50 Hz) goes out on time, slow

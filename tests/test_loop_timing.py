@@ -50,7 +50,8 @@ def test_a_hold_ends_before_the_next_stream_and_the_next_service() -> None:
 def test_no_hold_when_a_stream_is_due_now_or_unknown() -> None:
     loop, slept = timing()
     loop.next_service_s = 1.01
-    assert loop.before_read(1.0, quiet_until_s=1.0005) == 0.01  # inside the lead: read now
+    inside_lead_s = 1.0 + HOLD_LEAD_S / 2
+    assert loop.before_read(1.0, quiet_until_s=inside_lead_s) == 0.01  # read now
     assert loop.before_read(1.0, quiet_until_s=-math.inf) == 0.01  # every sample is due
     assert slept == [] and loop.holds == 0
 
