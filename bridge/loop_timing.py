@@ -11,8 +11,9 @@ promises allow:
   again, so the sample a message carries is processed the moment it arrives. A ground station
   asking for every sample keeps the loop reading each frame as it comes.
 - The fixed work (MAVLink input, clock-driven streams, health) runs every
-  ``SERVICE_INTERVAL_S`` and after a read that brought nothing; when the loop wakes from a
-  hold with it due within ``SERVICE_EARLY_S``, it runs then, one wake-up less.
+  ``SERVICE_INTERVAL_S``, when a clock-driven stream falls due (the endpoint's
+  ``quiet_until_s`` of that group) and after a read that brought nothing; when the loop wakes
+  from a hold with it due within ``SERVICE_EARLY_S``, it runs then, one wake-up less.
 """
 
 from __future__ import annotations
@@ -25,11 +26,10 @@ HOLD_LEAD_S = 0.0003
 """The read waits on the device again this long (s) before a stream falls due. A sample is
 stamped no later than it arrives, so this only covers a sleep's overrun; a longer lead wakes
 the loop once more for the frame before the due one (at 1 kHz, 1 ms cost 1.5 % of a core)."""
-SERVICE_INTERVAL_S = 0.01
-"""Seconds between the loop's services: 100 Hz, fast enough that a command is answered at once
-and a clock-driven stream at its cap (``clock_stream_max_hz``, 50 Hz) goes out on time, slow
-enough that the loop can sleep between them while frames gather."""
-SERVICE_EARLY_S = 0.005
+SERVICE_INTERVAL_S = 0.02
+"""Longest time (s) between the loop's services: 50 Hz, so a command is answered within 20 ms;
+a clock-driven stream's due time wakes the loop itself, so its rate does not depend on this."""
+SERVICE_EARLY_S = 0.01
 """A service due within this long (s) runs in the turn that woke from a hold."""
 
 
@@ -48,15 +48,22 @@ class LoopTiming:
         self.read_timeout_s = read_timeout_s
         self._sleep = sleep
         self.next_service_s = -math.inf
+        self._clock_due_s = math.inf
         self._held = False
         self.holds = 0
         """Turns that left the bytes waiting (for the benchmarks and tests)."""
 
-    def before_read(self, now_s: float, quiet_until_s: float) -> float:
-        """Sleep through a hold if one is due now; how long the read may then wait (s)."""
+    def before_read(
+        self, now_s: float, quiet_until_s: float, clock_quiet_until_s: float = math.inf
+    ) -> float:
+        """Sleep through a hold if one is due now; how long the read may then wait (s).
+        ``quiet_until_s``: the samples' (no sample-driven stream due for a sample stamped
+        before it); ``clock_quiet_until_s``: when the next clock-driven stream falls due."""
+        self._clock_due_s = clock_quiet_until_s
+        next_service_s = min(self.next_service_s, clock_quiet_until_s)
         hold_s = 0.0
         if self.max_hold_s > 0.0:
-            until_s = min(quiet_until_s - HOLD_LEAD_S, self.next_service_s)
+            until_s = min(quiet_until_s - HOLD_LEAD_S, next_service_s)
             if until_s > now_s:
                 hold_s = min(until_s - now_s, self.max_hold_s)
         self._held = hold_s > 0.0
@@ -64,14 +71,15 @@ class LoopTiming:
             self.holds += 1
             self._sleep(hold_s)
             return 0.0
-        return min(self.read_timeout_s, max(0.0, self.next_service_s - now_s))
+        return min(self.read_timeout_s, max(0.0, next_service_s - now_s))
 
     def service_due(self, now_s: float, got_data: bool) -> bool:
         """After the read: whether the fixed work runs now (it is due, due soon after a hold,
         or the read brought nothing: a silent device still gets its health checked and
         MAVLink served); if so, the next one is scheduled."""
         early_s = SERVICE_EARLY_S if self._held else 0.0
-        if now_s >= self.next_service_s - early_s or not got_data:
+        due_s = min(self.next_service_s, self._clock_due_s)
+        if now_s >= due_s - early_s or not got_data:
             self.next_service_s = now_s + SERVICE_INTERVAL_S
             return True
         return False

@@ -183,7 +183,10 @@ class Pipeline:
         the link's health and the device's texts when they are due (``bridge.loop_timing``:
         while no stream is due, bytes are left waiting so that one wake-up takes several
         frames; the sample a message carries is still processed as it arrives)."""
-        wait_s = self.timing.before_read(self.clock(), self.endpoint.quiet_until_s())
+        endpoint = self.endpoint
+        wait_s = self.timing.before_read(
+            self.clock(), endpoint.quiet_until_s(), endpoint.quiet_until_s(sample_driven=False)
+        )
         data = self.source.read(wait_s)
         now = self.clock()
         if data:

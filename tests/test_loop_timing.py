@@ -101,3 +101,18 @@ def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: P
     stamps = [msg.time_boot_ms for msg in got.of("ATTITUDE")]
     steps = [b - a for a, b in itertools.pairwise(stamps)]
     assert all(18 <= step <= 22 for step in steps[5:]), steps
+
+
+def test_a_clock_driven_stream_falling_due_wakes_the_loop_for_a_service() -> None:
+    loop, slept = timing(max_hold_s=0.05)
+    loop.next_service_s = 1.0 + SERVICE_INTERVAL_S
+    # A clock-driven stream due in 3 ms, before the next service: the hold ends there.
+    loop.before_read(1.0, quiet_until_s=math.inf, clock_quiet_until_s=1.003)
+    assert math.isclose(slept[-1], 0.003)
+    assert loop.service_due(1.003, got_data=True)
+    # Without holds the read's wait ends there too.
+    off, _ = timing(max_hold_s=0.0)
+    off.next_service_s = 1.0 + SERVICE_INTERVAL_S
+    assert math.isclose(off.before_read(1.0, math.inf, clock_quiet_until_s=1.003), 0.003)
+    assert not off.service_due(1.002, got_data=True)
+    assert off.service_due(1.003, got_data=True)

@@ -381,11 +381,11 @@ class MavlinkEndpoint:
 
     # internals
 
-    def quiet_until_s(self) -> float:
-        """Earliest end of a client's sample-driven quiet window (``StreamSchedule``); +inf
+    def quiet_until_s(self, sample_driven: bool = True) -> float:
+        """Earliest end of a client's quiet window of that group (``StreamSchedule``); +inf
         with no client or while closed, -inf when one is not known."""
         clients = self._clients() if self._open else ()
-        return min((c.schedule.quiet_until_s() for c in clients), default=math.inf)
+        return min((c.schedule.quiet_until_s(sample_driven) for c in clients), default=math.inf)
 
     def _clients(self) -> list[Client]:
         """Every client of every output, in output order."""

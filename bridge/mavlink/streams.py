@@ -188,12 +188,12 @@ class StreamSchedule:
         self._quiet[sample_driven] = self._quiet_window(sample_driven)
         return due
 
-    def quiet_until_s(self) -> float:
-        """Until when (a sample stamp, s) no sample-driven stream is due, as the last check
-        left it; -inf when that is not known (a stream never checked, one with every sample,
-        a change since) or the window has not begun. The read loop may leave the device's
-        bytes waiting until shortly before it."""
-        start_s, end_s = self._quiet[True]
+    def quiet_until_s(self, sample_driven: bool = True) -> float:
+        """Until when (a sample stamp, or the clock for the clock-driven group, s) none of
+        the group's streams is due, as the last check left it; -inf when that is not known
+        (a stream never checked, one with every sample, a change since) or the window has
+        not begun. The read loop may sleep until shortly before it."""
+        start_s, end_s = self._quiet[sample_driven]
         return end_s if start_s < end_s else -math.inf
 
     def _quiet_window(self, sample_driven: bool) -> tuple[float, float]:
