@@ -38,7 +38,6 @@ counts against the bridge: repeat on a quiet machine and take the best.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import select
 import subprocess
@@ -63,6 +62,7 @@ from soak import (
     percentile,
     proc_cpu_s,
 )
+from soak import _positive_float as positive_float
 
 from bridge.protocol.binary import encode_info, encode_sample
 from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
@@ -322,21 +322,11 @@ def format_report(pty_runs: Sequence[PtyMeasurement], sim: SimMeasurement | None
     return "\n".join(lines)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text}")
-    return value
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--seconds",
-        type=_positive_float,
+        type=positive_float,
         default=DEFAULT_SECONDS,
         help=f"length of each measuring window (default {DEFAULT_SECONDS:g} s)",
     )

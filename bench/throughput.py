@@ -416,14 +416,17 @@ def mavlink_stage(port: int, stream_rate_hz: float | None) -> Stage:
     return stage
 
 
+def pipeline_settings(estimator: str, port: int) -> PipelineSettings:
+    """The pipeline rows' settings: ``estimator``, every calibration term, default streams."""
+    return PipelineSettings(
+        estimator=estimator, calibration=BENCH_CALIBRATION, endpoint=endpoint_settings(port, None)
+    )
+
+
 def pipeline_stage(name: str, port: int) -> Stage:
     @contextmanager
     def stage(w: Workload) -> Iterator[Callable[[], None]]:
-        settings = PipelineSettings(
-            estimator=name,
-            calibration=BENCH_CALIBRATION,
-            endpoint=endpoint_settings(port, None),
-        )
+        settings = pipeline_settings(name, port)
         clock = SampleClock()
         # The source is never read: the chunks are handed to process() directly.
         source = open_source(SourceSettings(capture=str(w.capture_path), capture_speed=0.0))
@@ -510,13 +513,10 @@ def loop_stage(port: int, through_step: bool) -> Stage:
 
     @contextmanager
     def stage(w: Workload) -> Iterator[Callable[[], None]]:
-        settings = PipelineSettings(
-            estimator=DEFAULT_ESTIMATOR,
-            calibration=BENCH_CALIBRATION,
-            endpoint=endpoint_settings(port, None),
-            # Every frame as it arrives: the loop's cost per frame, without the waits that
-            # gather frames between streams (their gain is bench/cpu.py's to show).
-            read_hold_max_s=0.0,
+        # Every frame as it arrives: the loop's cost per frame, without the waits that gather
+        # frames between streams (their gain is bench/cpu.py's to show).
+        settings = dataclasses.replace(
+            pipeline_settings(DEFAULT_ESTIMATOR, port), read_hold_max_s=0.0
         )
         clock = SampleClock()
         source = FrameReads(loop_frames(w.samples), clock)

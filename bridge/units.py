@@ -83,15 +83,12 @@ class UnitConverter:
         accel_scale = STANDARD_GRAVITY_MPS2 / mpu9250.accel_lsb_per_g(accel_fs)
         # Fold range scale, axis alignment and board rotation into one matrix per sensor, so the
         # per-sample work is a single 3x3 product each.
-        self._gyro_m = board * gyro_scale
-        self._accel_m = board * accel_scale
         per_axis = [mpu9250.asa_factor(a) * mpu9250.MAG_UT_PER_LSB_16BIT for a in asa]
-        self._mag_m = board @ _MAG_TO_ACCEL @ np.diag(per_axis)
-        # The same matrices as nine floats: a 3x3 product of Python floats costs less than
-        # numpy's per-call overhead on a 3-vector.
-        self._gyro_rows = _rows(self._gyro_m)
-        self._accel_rows = _rows(self._accel_m)
-        self._mag_rows = _rows(self._mag_m)
+        # Kept as nine floats: a 3x3 product of Python floats costs less than numpy's per-call
+        # overhead on a 3-vector.
+        self._gyro_rows = _rows(board * gyro_scale)
+        self._accel_rows = _rows(board * accel_scale)
+        self._mag_rows = _rows(board @ _MAG_TO_ACCEL @ np.diag(per_axis))
 
     def set_device_info(self, info: DeviceInfo) -> None:
         """Use the ranges and ASA values the firmware reported."""
