@@ -41,10 +41,16 @@ def test_the_link_state_is_waiting_then_connected_then_lost_then_connected_again
             wait_for(lambda: client.snapshot().link_state == "connected")
             wait_for(lambda: client.snapshot().is_fresh("ATTITUDE", max_age_s=1.0))
         wait_for(lambda: client.snapshot().link_state == "lost")
+        assert client.snapshot().heartbeat_lost
+        # Every value goes stale, and says how stale. A message the bridge sent between its
+        # last two heartbeats is younger than the last one, so its age passes the timeout a
+        # little after the link is lost: wait for all of them, not only the heartbeat.
+        wait_for(
+            lambda: all(age > 1.0 for age in client.snapshot().message_age_s.values()),
+            timeout_s=2.0,
+        )
         lost = client.snapshot()
-        # Every value is stale, and says how stale: older than the heartbeat timeout.
-        assert lost.heartbeat_lost
-        assert lost.message_age_s and all(age > 1.0 for age in lost.message_age_s.values())
+        assert lost.heartbeat_lost and lost.message_age_s
         assert not any(lost.is_fresh(kind, max_age_s=1.0) for kind in lost.latest)
         assert lost.link_state_age_s >= 0.0
         later = client.snapshot()
