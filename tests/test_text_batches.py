@@ -42,10 +42,17 @@ def test_raw_imu_at_the_sample_rate_gets_every_text_sample(tmp_path, rate_hz, bu
         )
         bridge.wait_for("the COMMAND_ACK", lambda got: (bridge.idle(t), got.of("COMMAND_ACK"))[1])
         before = p.stats.samples
-        bursts(1000 // burst)
+
+        def raw_now() -> list:
+            return bridge.got.after(lambda m: m.get_type() == "COMMAND_ACK").of("RAW_IMU")
+
+        for _ in range(10):  # paced: the listener's socket buffer holds about 200 datagrams
+            bursts(100 // burst)
+            sent = p.stats.samples - before
+            bridge.wait_for(f"{sent} RAW_IMU", lambda got, sent=sent: len(raw_now()) >= sent)
         fed = p.stats.samples - before
-        got = bridge.settle()
-        raw = got.after(lambda m: m.get_type() == "COMMAND_ACK").of("RAW_IMU")
+        bridge.settle()
+        raw = raw_now()
         assert fed == 1000
         assert len(raw) == fed  # one per sample, none lost to equal stamps
         stamps = [m.time_usec for m in raw]
