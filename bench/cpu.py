@@ -202,12 +202,12 @@ def _feed(
     assert feed.pty.master is not None
     fds = [feed.pty.master, client.fd]
     while written < total:
+        client.receive(matcher)  # first: a datagram that woke us is stamped before the writes
         now = time.monotonic()
         due = min(total, int((now - start_s) / period_s) + 1)
         while written < due:
             feed.write_sample(matcher)
             written += 1
-        client.receive(matcher)
         feed.discard_host_commands()
         client.keep_alive(now)
         if bridge.poll() is not None:

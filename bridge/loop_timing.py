@@ -13,7 +13,9 @@ promises allow:
 - The fixed work (MAVLink input, clock-driven streams, health) runs every
   ``SERVICE_INTERVAL_S``, when a clock-driven stream falls due (the endpoint's
   ``quiet_until_s`` of that group) and after a read that brought nothing; when the loop wakes
-  from a hold with it due within ``SERVICE_EARLY_S``, it runs then, one wake-up less.
+  from a hold with it due within ``SERVICE_EARLY_S``, it runs then, one wake-up less; and when
+  it would fall due inside the hold the loop is about to start, it runs before the hold, in the
+  wake-up of the sample that just went out.
 """
 
 from __future__ import annotations
@@ -72,6 +74,19 @@ class LoopTiming:
             self._sleep(hold_s)
             return 0.0
         return min(self.read_timeout_s, max(0.0, next_service_s - now_s))
+
+    def serve_before_hold(self, now_s: float, quiet_until_s: float) -> bool:
+        """Whether the fixed work runs now, before the read: the loop is awake and about to
+        leave the bytes waiting, and the service would fall due within that hold and wake it
+        once more. Run now instead, the service shares the wake-up of the sample that went out
+        (at 1 kHz with the default streams, two wake-ups per 20 ms instead of three)."""
+        if self.max_hold_s <= 0.0:
+            return False
+        hold_end_s = min(quiet_until_s - HOLD_LEAD_S, now_s + self.max_hold_s)
+        if hold_end_s <= now_s or self.next_service_s > hold_end_s:
+            return False
+        self.next_service_s = now_s + SERVICE_INTERVAL_S
+        return True
 
     def service_due(self, now_s: float, got_data: bool) -> bool:
         """After the read: whether the fixed work runs now (it is due, due soon after a hold,

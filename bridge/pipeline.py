@@ -184,6 +184,8 @@ class Pipeline:
         while no stream is due, bytes are left waiting so that one wake-up takes several
         frames; the sample a message carries is still processed as it arrives)."""
         endpoint = self.endpoint
+        if self.timing.serve_before_hold(self.clock(), endpoint.quiet_until_s()):
+            self._service(self.clock())
         wait_s = self.timing.before_read(
             self.clock(), endpoint.quiet_until_s(), endpoint.quiet_until_s(sample_driven=False)
         )

@@ -116,3 +116,21 @@ def test_a_clock_driven_stream_falling_due_wakes_the_loop_for_a_service() -> Non
     assert math.isclose(off.before_read(1.0, math.inf, clock_quiet_until_s=1.003), 0.003)
     assert not off.service_due(1.002, got_data=True)
     assert off.service_due(1.003, got_data=True)
+
+
+def test_a_service_due_within_the_coming_hold_runs_before_it() -> None:
+    loop, slept = timing(max_hold_s=0.02)
+    loop.next_service_s = 1.01
+    # A stream due in 20 ms: the hold would be cut by the service at 10 ms, a wake-up of its
+    # own; the loop is awake now, so the service runs now and the hold goes to the stream.
+    assert loop.serve_before_hold(1.0, quiet_until_s=1.02)
+    assert math.isclose(loop.next_service_s, 1.0 + SERVICE_INTERVAL_S)
+    loop.before_read(1.0, quiet_until_s=1.02)
+    assert len(slept) == 1 and math.isclose(slept[0], 0.02 - HOLD_LEAD_S)
+    # Not now: the service falls due after the hold, no hold is coming, or holds are off.
+    assert not loop.serve_before_hold(1.0, quiet_until_s=1.005)
+    loop.next_service_s = 1.0001
+    assert not loop.serve_before_hold(1.0, quiet_until_s=1.0 + HOLD_LEAD_S / 2)
+    off, _ = timing(max_hold_s=0.0)
+    off.next_service_s = 1.001
+    assert not off.serve_before_hold(1.0, quiet_until_s=1.02)
