@@ -184,11 +184,11 @@ class Pipeline:
         while no stream is due, bytes are left waiting so that one wake-up takes several
         frames; the sample a message carries is still processed as it arrives)."""
         endpoint = self.endpoint
-        if self.timing.serve_before_hold(self.clock(), endpoint.quiet_until_s()):
-            self._service(self.clock())
-        wait_s = self.timing.before_read(
-            self.clock(), endpoint.quiet_until_s(), endpoint.quiet_until_s(sample_driven=False)
-        )
+        now, quiet_s = self.clock(), endpoint.quiet_until_s()
+        if self.timing.serve_before_hold(now, quiet_s):
+            self._service(now)  # it may change the streams
+            now, quiet_s = self.clock(), endpoint.quiet_until_s()
+        wait_s = self.timing.before_read(now, quiet_s, endpoint.quiet_until_s(sample_driven=False))
         data = self.source.read(wait_s)
         now = self.clock()
         if data:
