@@ -31,7 +31,9 @@ written to the pty to the UDP receive, in this process, of the RAW_IMU carrying 
 (``time.monotonic`` is one clock across processes; p50 and p99): at the default rates one sample
 in twenty goes out in a RAW_IMU (50 Hz), and its latency is measured. This process also writes the
 frames, so a receive may wait for the frames due in the same turn: the latency is an upper bound.
-Each figure is printed beside its target with ``met`` or ``MISSED``. The machine's other load
+Each figure is printed beside its target with ``met`` or ``MISSED``; under each pty run, how
+often the bridge was woken (its voluntary context switches a second), the figure a change
+to the loop moves first. The machine's other load
 counts against the bridge: repeat on a quiet machine and take the best.
 """
 
@@ -96,6 +98,10 @@ class PtyMeasurement:
     frames: int
     matched: int
     latencies_s: tuple[float, ...]
+    wakeups_per_s: float
+    """The bridge's voluntary context switches (/proc/PID/status) a second over the window:
+    how often it went to sleep and was woken, which on a small or virtual machine costs more
+    than a frame does."""
 
 
 @dataclass(frozen=True)
@@ -164,9 +170,11 @@ def measure_pty(rate_hz: float, seconds: float, every_sample: bool = False) -> P
             matcher = FrameMatcher()
             _feed(feed, matcher, client, bridge, rate_hz, WARMUP_S)
             warm_latencies = len(matcher.latencies_s)
+            switches_start = voluntary_switches(bridge.pid)
             cpu_start, wall_start = proc_cpu_s(bridge.pid), time.monotonic()
             _feed(feed, matcher, client, bridge, rate_hz, seconds)
             cpu_end, wall_end = proc_cpu_s(bridge.pid), time.monotonic()
+            switches_end = voluntary_switches(bridge.pid)
             _drain_client(client, matcher)
         finally:
             _stop(bridge)
@@ -183,7 +191,17 @@ def measure_pty(rate_hz: float, seconds: float, every_sample: bool = False) -> P
         frames=feed.frames,
         matched=matcher.matched,
         latencies_s=tuple(sorted(matcher.latencies_s[warm_latencies:])),
+        wakeups_per_s=(switches_end - switches_start) / window_s,
     )
+
+
+def voluntary_switches(pid: int) -> int:
+    """PID's voluntary context switches so far (/proc/PID/status)."""
+    with open(f"/proc/{pid}/status", encoding="ascii") as file:
+        for line in file:
+            if line.startswith("voluntary_ctxt_switches:"):
+                return int(line.split()[1])
+    raise RuntimeError(f"no voluntary_ctxt_switches in /proc/{pid}/status")
 
 
 def _feed(
@@ -307,6 +325,7 @@ def format_report(pty_runs: Sequence[PtyMeasurement], sim: SimMeasurement | None
             measured and p99 <= LATENCY_P99_TARGET_S if judged else None,
         )
         row("  frames written / carried by a RAW_IMU", f"{m.frames}/{m.matched}", "", None)
+        row("  wake-ups of the bridge a second", f"{m.wakeups_per_s:.0f}", "", None)
     if sim is not None:
         row(
             f"imu-bridge run --sim at {sim.rate_hz:g} Hz: CPU",

@@ -33,8 +33,12 @@ def test_pty_measurement_carries_every_frame_and_is_judged() -> None:
     assert 0 < default.matched < written
     assert len(default.latencies_s) > 0
     assert all(math.isfinite(x) and x > 0 for x in default.latencies_s)
+    # The bridge sleeps between the frames it handles: at least once a second, and never more
+    # often than it is handed a frame or serves its fixed work (every 20 ms) -- with room.
+    assert 1 <= default.wakeups_per_s <= 200 + 50 + 100
     report = cpu.format_report([default, every], None)
     judged = [line for line in report.splitlines() if "<=" in line]
     assert len(judged) == 3, "only the run at the default rates is judged"
     assert all(line.rstrip().endswith(("met", "MISSED")) for line in judged)
     assert f"{written}/{written}" in report
+    assert report.count("wake-ups of the bridge a second") == 2
