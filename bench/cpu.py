@@ -63,6 +63,7 @@ from soak import (
     free_udp_port,
     percentile,
     proc_cpu_s,
+    proc_status_number,
 )
 from soak import _positive_float as positive_float
 
@@ -82,6 +83,9 @@ LATENCY_P50_TARGET_S = 0.0005
 LATENCY_P99_TARGET_S = 0.002
 WRITE_TICK_S = 0.001
 """Frames due are written at most every millisecond, as USB full speed delivers them."""
+
+SWITCHES = "voluntary_ctxt_switches"
+"""The /proc/PID/status field counting the times the bridge slept and was woken."""
 
 
 @dataclass(frozen=True)
@@ -170,18 +174,18 @@ def measure_pty(rate_hz: float, seconds: float, every_sample: bool = False) -> P
             matcher = FrameMatcher()
             _feed(feed, matcher, client, bridge, rate_hz, WARMUP_S)
             warm_latencies = len(matcher.latencies_s)
-            switches_start = voluntary_switches(bridge.pid)
+            switches_start = proc_status_number(bridge.pid, SWITCHES)
             cpu_start, wall_start = proc_cpu_s(bridge.pid), time.monotonic()
             _feed(feed, matcher, client, bridge, rate_hz, seconds)
             cpu_end, wall_end = proc_cpu_s(bridge.pid), time.monotonic()
-            switches_end = voluntary_switches(bridge.pid)
+            switches_end = proc_status_number(bridge.pid, SWITCHES)
             _drain_client(client, matcher)
         finally:
             _stop(bridge)
             client.close()
             pty.close()
-    if cpu_start is None or cpu_end is None:
-        raise RuntimeError("could not read the bridge's CPU time from /proc")
+    if cpu_start is None or cpu_end is None or switches_start is None or switches_end is None:
+        raise RuntimeError("could not read the bridge's CPU time or context switches from /proc")
     window_s = wall_end - wall_start
     return PtyMeasurement(
         rate_hz=rate_hz,
@@ -193,15 +197,6 @@ def measure_pty(rate_hz: float, seconds: float, every_sample: bool = False) -> P
         latencies_s=tuple(sorted(matcher.latencies_s[warm_latencies:])),
         wakeups_per_s=(switches_end - switches_start) / window_s,
     )
-
-
-def voluntary_switches(pid: int) -> int:
-    """PID's voluntary context switches so far (/proc/PID/status)."""
-    with open(f"/proc/{pid}/status", encoding="ascii") as file:
-        for line in file:
-            if line.startswith("voluntary_ctxt_switches:"):
-                return int(line.split()[1])
-    raise RuntimeError(f"no voluntary_ctxt_switches in /proc/{pid}/status")
 
 
 def _feed(

@@ -624,8 +624,9 @@ def write_key_file(path: Path, passphrase: str) -> bytes:
     return key_from_passphrase(passphrase)
 
 
-def proc_status_kb(pid: int, field_name: str) -> int | None:
-    """A ``kB`` field of /proc/PID/status (VmRSS, VmHWM), or None when unreadable."""
+def proc_status_number(pid: int, field_name: str) -> int | None:
+    """The number of a /proc/PID/status field (VmRSS and VmHWM in kB, voluntary_ctxt_switches
+    a count), or None when unreadable."""
     try:
         with open(f"/proc/{pid}/status", encoding="ascii") as file:
             for line in file:
@@ -700,7 +701,7 @@ class _RssTrack:
 
     def sample(self, now_s: float, written: int, force: bool = False) -> None:
         if force or now_s >= self._next_s:
-            rss = proc_status_kb(self._pid, "VmRSS")
+            rss = proc_status_number(self._pid, "VmRSS")
             if rss is not None:
                 self.samples.append((written, rss))
             self._next_s = now_s + RSS_PERIOD_S
@@ -775,7 +776,7 @@ def run_soak(settings: SoakSettings = DEFAULT_SOAK) -> SoakResult:
             if cpu_start_s is not None and cpu_end_s is not None:
                 cpu_s = cpu_end_s - cpu_start_s
             _drain(last_written_s, matcher, client, hostile, feed, rss, settings.samples)
-            vm_hwm_kb = proc_status_kb(bridge.pid, "VmHWM")
+            vm_hwm_kb = proc_status_number(bridge.pid, "VmHWM")
         except RuntimeError as exc:
             _stop(bridge)
             tail = log_path.read_text(encoding="utf-8", errors="replace").splitlines()[-10:]

@@ -12,10 +12,11 @@ promises allow:
   asking for every sample keeps the loop reading each frame as it comes.
 - The fixed work (MAVLink input, clock-driven streams, health) runs every
   ``SERVICE_INTERVAL_S``, when a clock-driven stream falls due (the endpoint's
-  ``quiet_until_s`` of that group) and after a read that brought nothing; when the loop wakes
-  from a hold with it due within ``SERVICE_EARLY_S``, it runs then, one wake-up less; and when
-  it would fall due inside the hold the loop is about to start, it runs before the hold, in the
-  wake-up of the sample that just went out.
+  ``quiet_until_s`` of that group) and after a read that brought nothing; when it would fall
+  due inside the hold the loop is about to start, it runs before the hold instead, in the
+  wake-up of the sample that just went out; when it falls due while the loop waits for the
+  frame a stream is due with, it waits for that frame (at most ``HOLD_LEAD_S`` late). At
+  1 kHz with the default streams: two wake-ups per 20 ms, the hold's and the due frame's.
 """
 
 from __future__ import annotations
@@ -31,8 +32,6 @@ the loop once more for the frame before the due one (at 1 kHz, 1 ms cost 1.5 % o
 SERVICE_INTERVAL_S = 0.02
 """Longest time (s) between the loop's services: 50 Hz, so a command is answered within 20 ms;
 a clock-driven stream's due time wakes the loop itself, so its rate does not depend on this."""
-SERVICE_EARLY_S = 0.01
-"""A service due within this long (s) runs in the turn that woke from a hold."""
 
 
 class LoopTiming:
@@ -51,7 +50,6 @@ class LoopTiming:
         self._sleep = sleep
         self.next_service_s = -math.inf
         self._clock_due_s = math.inf
-        self._held = False
         self.holds = 0
         """Turns that left the bytes waiting (for the benchmarks and tests)."""
 
@@ -63,16 +61,15 @@ class LoopTiming:
         before it); ``clock_quiet_until_s``: when the next clock-driven stream falls due."""
         self._clock_due_s = clock_quiet_until_s
         next_service_s = min(self.next_service_s, clock_quiet_until_s)
-        hold_s = 0.0
-        if self.max_hold_s > 0.0:
-            until_s = min(quiet_until_s - HOLD_LEAD_S, next_service_s)
-            if until_s > now_s:
-                hold_s = min(until_s - now_s, self.max_hold_s)
-        self._held = hold_s > 0.0
-        if self._held:
+        hold_s = self._hold_s(now_s, min(quiet_until_s - HOLD_LEAD_S, next_service_s))
+        if hold_s > 0.0:
             self.holds += 1
             self._sleep(hold_s)
             return 0.0
+        if quiet_until_s - HOLD_LEAD_S <= now_s:
+            # The frame a stream waits for is about to arrive: a service falling due first
+            # waits for it (within the lead) and runs in its wake-up, not one of its own.
+            next_service_s = max(next_service_s, quiet_until_s + HOLD_LEAD_S)
         return min(self.read_timeout_s, max(0.0, next_service_s - now_s))
 
     def serve_before_hold(self, now_s: float, quiet_until_s: float) -> bool:
@@ -80,21 +77,25 @@ class LoopTiming:
         leave the bytes waiting, and the service would fall due within that hold and wake it
         once more. Run now instead, the service shares the wake-up of the sample that went out
         (at 1 kHz with the default streams, two wake-ups per 20 ms instead of three)."""
-        if self.max_hold_s <= 0.0:
-            return False
-        hold_end_s = min(quiet_until_s - HOLD_LEAD_S, now_s + self.max_hold_s)
-        if hold_end_s <= now_s or self.next_service_s > hold_end_s:
+        hold_s = self._hold_s(now_s, quiet_until_s - HOLD_LEAD_S)
+        if hold_s <= 0.0 or self.next_service_s > now_s + hold_s:
             return False
         self.next_service_s = now_s + SERVICE_INTERVAL_S
         return True
 
+    def _hold_s(self, now_s: float, until_s: float) -> float:
+        """How long (s) a hold begun at ``now_s`` lasts: to ``until_s``, at most
+        ``max_hold_s``; 0 when holds are off or ``until_s`` has come."""
+        if self.max_hold_s <= 0.0 or until_s <= now_s:
+            return 0.0
+        return min(until_s - now_s, self.max_hold_s)
+
     def service_due(self, now_s: float, got_data: bool) -> bool:
-        """After the read: whether the fixed work runs now (it is due, due soon after a hold,
-        or the read brought nothing: a silent device still gets its health checked and
-        MAVLink served); if so, the next one is scheduled."""
-        early_s = SERVICE_EARLY_S if self._held else 0.0
+        """After the read: whether the fixed work runs now (it is due, or the read brought
+        nothing: a silent device still gets its health checked and MAVLink served); if so, the
+        next one is scheduled."""
         due_s = min(self.next_service_s, self._clock_due_s)
-        if now_s >= due_s - early_s or not got_data:
+        if now_s >= due_s or not got_data:
             self.next_service_s = now_s + SERVICE_INTERVAL_S
             return True
         return False

@@ -14,7 +14,7 @@ from pathlib import Path
 from bridge_harness import Listener, RunningBridge
 
 from bridge.clock import BridgeClock
-from bridge.loop_timing import HOLD_LEAD_S, SERVICE_EARLY_S, SERVICE_INTERVAL_S, LoopTiming
+from bridge.loop_timing import HOLD_LEAD_S, SERVICE_INTERVAL_S, LoopTiming
 from bridge.mavlink.endpoint import EndpointSettings
 from bridge.pipeline import Pipeline
 from bridge.settings import PipelineSettings
@@ -63,17 +63,55 @@ def test_the_hold_is_capped() -> None:
     assert slept == [0.002]
 
 
-def test_service_runs_early_only_after_a_hold() -> None:
+def test_service_runs_when_due_or_after_an_empty_read() -> None:
     loop, _ = timing()
     loop.next_service_s = 1.0
-    now = 1.0 - SERVICE_EARLY_S / 2
-    loop.before_read(now, quiet_until_s=-math.inf)  # read at once: no hold
-    assert not loop.service_due(now, got_data=True)
-    loop.before_read(now - 0.003, quiet_until_s=math.inf)  # a hold
-    assert loop.service_due(now, got_data=True)
-    assert math.isclose(loop.next_service_s, now + SERVICE_INTERVAL_S)
+    loop.before_read(0.999, quiet_until_s=-math.inf)  # read at once: no hold
+    assert not loop.service_due(0.999, got_data=True)
+    assert loop.service_due(1.0, got_data=True)
+    assert math.isclose(loop.next_service_s, 1.0 + SERVICE_INTERVAL_S)
     # A read that brought nothing: the service runs (the device may be silent).
-    assert loop.service_due(now + 0.001, got_data=False)
+    assert loop.service_due(1.001, got_data=False)
+
+
+def run_loop(seconds: float, rate_hz: float, stream_hz: float) -> tuple[int, int]:
+    """The loop's timing against a device sending a frame every 1 / ``rate_hz`` s, with one
+    sample-driven stream at ``stream_hz`` (due on the first sample stamped at or after its
+    time): (services, wake-ups), a wake-up being a hold's sleep or a read that had to wait."""
+    now = 0.0
+    slept: list[float] = []
+    loop = LoopTiming(0.02, read_timeout_s=0.01, sleep=slept.append)
+    period_s, interval_s = 1.0 / rate_hz, 1.0 / stream_hz
+    next_frame, quiet, services, waits = 0, 0.0, 0, 0
+    while now < seconds:
+        if loop.serve_before_hold(now, quiet):
+            services += 1
+        wait_s = loop.before_read(now, quiet)
+        now += sum(slept)
+        slept.clear()
+        if next_frame * period_s > now and wait_s > 0.0:
+            waits += 1
+            now = min(next_frame * period_s, now + wait_s)
+        got = False
+        while next_frame * period_s <= now:
+            got = True
+            if next_frame * period_s >= quiet:
+                quiet = (math.floor(next_frame * period_s / interval_s + 1e-9) + 1) * interval_s
+            next_frame += 1
+        if loop.service_due(now, got):
+            services += 1
+    return services, loop.holds + waits
+
+
+def test_the_service_shares_the_wake_ups_of_the_samples_that_go_out() -> None:
+    # 1 kHz with the default 50 Hz streams: a hold to just before each due sample and one wait
+    # for it, and the 20 ms service in one of those wake-ups -- once per gap, not twice.
+    services, wakeups = run_loop(1.0, 1000.0, 50.0)
+    assert 49 <= services <= 52
+    assert 99 <= wakeups <= 103
+    services, wakeups = run_loop(1.0, 200.0, 50.0)
+    assert 49 <= services <= 52
+    assert 99 <= wakeups <= 103
 
 
 def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: Path) -> None:
