@@ -35,10 +35,12 @@ def test_non_finite_calibration_writes_are_refused_and_the_attitude_stays_finite
                     9,  # MAV_PARAM_TYPE_REAL32
                 )
 
-                def echoed(got: Received, name: str = name) -> bool:
-                    return any(m.param_id == name for m in got.of("PARAM_VALUE"))
+                def answered(got: Received, name: str = name) -> bool:
+                    # The echo goes first and the STATUSTEXT after it: wait for both.
+                    echoed = any(m.param_id == name for m in got.of("PARAM_VALUE"))
+                    return echoed and any(name in text for text in got.texts())
 
-                got = listener.collect_until(f"{name} echoed", echoed)
+                got = listener.collect_until(f"{name} echoed and explained", answered)
                 (echo,) = [m for m in got.of("PARAM_VALUE") if m.param_id == name]
                 assert echo.param_value == before[name]  # the value in force, unchanged
                 assert any(name in text for text in got.texts()), got.texts()

@@ -367,5 +367,8 @@ def test_roll_through_180_degrees_plots_without_a_jump():
 
     roll = run(scenario())
     steps = [b - a for a, b in itertools.pairwise(roll)]
-    assert all(abs(step) < 30.0 for step in steps)  # no wrap from +180 to -180
+    # No wrap from +180 to -180 (a step of about -360 deg). The plot's points are the UI's
+    # refreshes: on a loaded machine one may come a second late (60 deg of roll), so the
+    # bound is half a turn, which any wrap exceeds.
+    assert all(abs(step) < 180.0 for step in steps), steps
     assert all(step > 0 for step in steps)  # a steady turn
