@@ -28,6 +28,10 @@ POSITION_DONE = (DIALECT.ACCELCAL_VEHICLE_POS_SUCCESS, DIALECT.ACCELCAL_VEHICLE_
 BODY = rotation_matrix(DEFAULT_BOARD_ORIENTATION)
 
 
+def _is_position(msg) -> bool:
+    return msg.get_type() == "COMMAND_LONG" and msg.command == VEHICLE_POS
+
+
 class GroundStation:
     """What a ground station keeps while it talks to the bridge: every message, in order."""
 
@@ -39,6 +43,8 @@ class GroundStation:
         self.positions: list[int] = []
         self.states: set[int] = set()
         self.last: dict[str, object] = {}
+        self.positions_after_ack = 0
+        """Positions that came after the ACK ``ack_of`` returned, in the same read."""
 
     def read(self, seconds: float = 0.1) -> list:
         got = []
@@ -58,7 +64,7 @@ class GroundStation:
             self.texts.append(msg.text)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.states.add(msg.system_status)
-        elif kind == "COMMAND_LONG" and msg.command == VEHICLE_POS:
+        elif _is_position(msg):
             self.positions.append(int(msg.param1))
 
     def until(self, what: str, done, timeout_s: float = 60.0) -> None:
@@ -76,13 +82,28 @@ class GroundStation:
         results: list[int] = []
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for msg in self.read(0.1):
+            got = self.read(0.1)
+            for i, msg in enumerate(got):
                 in_progress = msg.get_type() == "COMMAND_ACK" and msg.result == 5 and final
                 if msg.get_type() == "COMMAND_ACK" and msg.command == command and not in_progress:
+                    if not results:
+                        self.positions_after_ack = sum(map(_is_position, got[i + 1 :]))
                     results.append(int(msg.result))
             if results:
                 return results[0]
         raise AssertionError(f"no COMMAND_ACK for {command} within {timeout_s} s")
+
+    def start(self, *params: float) -> int:
+        """Start a calibration with MAV_CMD_PREFLIGHT_CALIBRATION, as a ground station does:
+        the answer, and ``positions`` from then on only. The previous calibration's final
+        position is repeated every second for a while, and one repeat can be on its way while
+        the start is (it then arrives before the ACK); a ground station listens for the new
+        calibration's positions once its start is acknowledged."""
+        self.command(PREFLIGHT, *params)
+        result = self.ack_of(PREFLIGHT)
+        kept = self.positions_after_ack
+        self.positions[:] = self.positions[len(self.positions) - kept :] if kept else []
+        return result
 
     def param(self, name: str) -> float:
         values: list[float] = []
@@ -135,8 +156,7 @@ def test_gyro_calibration_the_qgroundcontrol_way(bridge) -> None:
 def test_six_positions_confirmed_as_qgroundcontrol_does(bridge) -> None:
     station, folder = bridge
     settle(station)
-    station.command(PREFLIGHT, 0, 0, 0, 0, 1)
-    assert station.ack_of(PREFLIGHT) == DIALECT.MAV_RESULT_ACCEPTED
+    assert station.start(0, 0, 0, 0, 1) == DIALECT.MAV_RESULT_ACCEPTED
     confirmed = 0
     deadline = time.monotonic() + 120.0
     while not any(p in POSITION_DONE for p in station.positions):
@@ -159,9 +179,7 @@ def test_six_positions_confirmed_as_qgroundcontrol_does(bridge) -> None:
 def test_six_positions_confirmed_as_mission_planner_does(bridge) -> None:
     station, _ = bridge
     settle(station)
-    station.positions.clear()
-    station.command(PREFLIGHT, 0, 0, 0, 0, 1)
-    assert station.ack_of(PREFLIGHT) == DIALECT.MAV_RESULT_ACCEPTED
+    assert station.start(0, 0, 0, 0, 1) == DIALECT.MAV_RESULT_ACCEPTED
     deadline = time.monotonic() + 120.0
     done: list[int] = []
     while not any(p in POSITION_DONE for p in station.positions):
@@ -216,8 +234,7 @@ def test_level_and_simple_accel_answer_when_done(bridge) -> None:
 def test_a_second_calibration_while_one_runs_is_refused(bridge) -> None:
     station, _ = bridge
     settle(station)
-    station.command(PREFLIGHT, 0, 0, 0, 0, 1)
-    assert station.ack_of(PREFLIGHT) == DIALECT.MAV_RESULT_ACCEPTED
+    assert station.start(0, 0, 0, 0, 1) == DIALECT.MAV_RESULT_ACCEPTED
     station.command(PREFLIGHT, 1)
     assert station.ack_of(PREFLIGHT) == DIALECT.MAV_RESULT_TEMPORARILY_REJECTED
     station.command(PREFLIGHT, 0, 0, 0, 0, 0, 0, 0)  # QGroundControl's cancel
