@@ -46,6 +46,39 @@ def test_model_against_hand_computation():
     assert s.mag_ut == pytest.approx([m[0] + 0.5 * m[1], 0.5 * m[0] + 2 * m[1], m[2]])
 
 
+def test_random_sets_against_the_model_in_matrices():
+    # The slow, obvious reference: the module docstring's model, in numpy matrices.
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        cal = CalibrationSet(
+            gyro_bias_rads=tuple(rng.normal(0, 0.02, 3)),
+            gyro_scale=tuple(1 + rng.normal(0, 0.01, 3)),
+            gyro_temp_coeff_rads_per_degc=tuple(rng.normal(0, 1e-4, 3)),
+            reference_temperature_c=25.0,
+            accel_offset_mps2=tuple(rng.normal(0, 0.3, 3)),
+            accel_scale=tuple(1 + rng.normal(0, 0.02, 3)),
+            accel_offdiag=tuple(rng.normal(0, 0.01, 3)),
+            mag_offset_ut=tuple(rng.normal(0, 20, 3)),
+            mag_diag=tuple(1 + rng.normal(0, 0.05, 3)),
+            mag_offdiag=tuple(rng.normal(0, 0.02, 3)),
+            level_trim_rad=tuple(rng.normal(0, 0.02, 2)),
+        ).check()
+        gyro, accel, mag = rng.normal(0, 1, 3), rng.normal(0, 9, 3), rng.normal(0, 40, 3)
+        temp = float(rng.uniform(10, 40))
+        s = Calibrator(cal).apply(sample(gyro, accel, mag, temp))
+        trim = cal.trim_matrix()
+        bias = np.array(cal.gyro_bias_rads) + np.array(cal.gyro_temp_coeff_rads_per_degc) * (
+            temp - 25.0
+        )
+        want_gyro = trim @ np.diag(cal.gyro_scale) @ (gyro - bias)
+        want_accel = trim @ cal.accel_matrix() @ (accel - np.array(cal.accel_offset_mps2))
+        want_mag = trim @ cal.mag_matrix() @ (mag - np.array(cal.mag_offset_ut))
+        np.testing.assert_allclose(s.gyro_rads, want_gyro, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(s.accel_mps2, want_accel, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(s.mag_ut, want_mag, rtol=1e-12, atol=1e-12)
+        assert isinstance(s.gyro_rads, np.ndarray) and s.gyro_rads.shape == (3,)
+
+
 def test_no_temperature_no_temperature_term():
     cal = CalibrationSet(
         gyro_temp_coeff_rads_per_degc=(1.0, 1.0, 1.0), reference_temperature_c=20.0
