@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bridge import mpu9250
+from bridge.float_maps import product, rows
 from bridge.records import (
     ACCEL_RANGES_G,
     GYRO_RANGES_DPS,
@@ -84,11 +85,10 @@ class UnitConverter:
         # Fold range scale, axis alignment and board rotation into one matrix per sensor, so the
         # per-sample work is a single 3x3 product each.
         per_axis = [mpu9250.asa_factor(a) * mpu9250.MAG_UT_PER_LSB_16BIT for a in asa]
-        # Kept as nine floats: a 3x3 product of Python floats costs less than numpy's per-call
-        # overhead on a 3-vector.
-        self._gyro_rows = _rows(board * gyro_scale)
-        self._accel_rows = _rows(board * accel_scale)
-        self._mag_rows = _rows(board @ _MAG_TO_ACCEL @ np.diag(per_axis))
+        # As nine floats, for ``bridge.float_maps.product``.
+        self._gyro_rows = rows(board * gyro_scale)
+        self._accel_rows = rows(board * accel_scale)
+        self._mag_rows = rows(board @ _MAG_TO_ACCEL @ np.diag(per_axis))
 
     def set_device_info(self, info: DeviceInfo) -> None:
         """Use the ranges and ASA values the firmware reported."""
@@ -99,36 +99,16 @@ class UnitConverter:
         status = int(raw.mag_status)
         mag = None
         if status & _MAG_NEW and not status & _MAG_INVALID:
-            mag = _product(self._mag_rows, raw.mag)
+            mag = product(self._mag_rows, raw.mag)
         temperature = (
             math.nan if raw.temperature is None else mpu9250.temperature_degc(raw.temperature)
         )
         return ImuSample(
             time_s=time_s,
             dt_s=dt_s,
-            gyro_rads=_product(self._gyro_rows, raw.gyro),
-            accel_mps2=_product(self._accel_rows, raw.accel),
+            gyro_rads=product(self._gyro_rows, raw.gyro),
+            accel_mps2=product(self._accel_rows, raw.accel),
             mag_ut=mag,
             temperature_c=temperature,
             raw=raw,
         )
-
-
-_Rows = tuple[float, float, float, float, float, float, float, float, float]
-
-
-def _rows(m: np.ndarray) -> _Rows:
-    a = [float(x) for x in m.reshape(9)]
-    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8])
-
-
-def _product(m: _Rows, v: tuple[int, int, int]) -> np.ndarray:
-    """``m @ v`` (m row-major), as a float array."""
-    x, y, z = v
-    return np.array(
-        (
-            m[0] * x + m[1] * y + m[2] * z,
-            m[3] * x + m[4] * y + m[5] * z,
-            m[6] * x + m[7] * y + m[8] * z,
-        )
-    )

@@ -28,10 +28,6 @@ POSITION_DONE = (DIALECT.ACCELCAL_VEHICLE_POS_SUCCESS, DIALECT.ACCELCAL_VEHICLE_
 BODY = rotation_matrix(DEFAULT_BOARD_ORIENTATION)
 
 
-def _is_position(msg) -> bool:
-    return msg.get_type() == "COMMAND_LONG" and msg.command == VEHICLE_POS
-
-
 class GroundStation:
     """What a ground station keeps while it talks to the bridge: every message, in order."""
 
@@ -43,8 +39,6 @@ class GroundStation:
         self.positions: list[int] = []
         self.states: set[int] = set()
         self.last: dict[str, object] = {}
-        self.positions_after_ack = 0
-        """Positions that came after the ACK ``ack_of`` returned, in the same read."""
 
     def read(self, seconds: float = 0.1) -> list:
         got = []
@@ -64,7 +58,7 @@ class GroundStation:
             self.texts.append(msg.text)
         elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             self.states.add(msg.system_status)
-        elif _is_position(msg):
+        elif kind == "COMMAND_LONG" and msg.command == VEHICLE_POS:
             self.positions.append(int(msg.param1))
 
     def until(self, what: str, done, timeout_s: float = 60.0) -> None:
@@ -82,27 +76,24 @@ class GroundStation:
         results: list[int] = []
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            got = self.read(0.1)
-            for i, msg in enumerate(got):
+            for msg in self.read(0.1):
                 in_progress = msg.get_type() == "COMMAND_ACK" and msg.result == 5 and final
                 if msg.get_type() == "COMMAND_ACK" and msg.command == command and not in_progress:
-                    if not results:
-                        self.positions_after_ack = sum(map(_is_position, got[i + 1 :]))
                     results.append(int(msg.result))
             if results:
                 return results[0]
         raise AssertionError(f"no COMMAND_ACK for {command} within {timeout_s} s")
 
     def start(self, *params: float) -> int:
-        """Start a calibration with MAV_CMD_PREFLIGHT_CALIBRATION, as a ground station does:
-        the answer, and ``positions`` from then on only. The previous calibration's final
+        """Start a calibration with MAV_CMD_PREFLIGHT_CALIBRATION, as a ground station does,
+        and keep in ``positions`` only what belongs to it. The previous calibration's final
         position is repeated every second for a while, and one repeat can be on its way while
-        the start is (it then arrives before the ACK); a ground station listens for the new
-        calibration's positions once its start is acknowledged."""
+        the start is; the new calibration cannot have ended before its ACK, so a final position
+        that came meanwhile is that repeat."""
+        self.positions.clear()
         self.command(PREFLIGHT, *params)
         result = self.ack_of(PREFLIGHT)
-        kept = self.positions_after_ack
-        self.positions[:] = self.positions[len(self.positions) - kept :] if kept else []
+        self.positions[:] = [p for p in self.positions if p not in POSITION_DONE]
         return result
 
     def param(self, name: str) -> float:

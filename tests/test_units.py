@@ -94,14 +94,15 @@ def test_rotation_names():
 def test_the_float_product_agrees_with_numpys_matrix_product() -> None:
     """``convert`` multiplies by the folded matrices in plain floats; the reference is numpy's
     ``m @ v`` on the same matrix, for every board orientation and random counts."""
+    from bridge.float_maps import product
+    from bridge.float_maps import rows as to_rows
     from bridge.rotations import ROTATION_NAMES
-    from bridge.units import _product, _rows
 
     rng = np.random.default_rng(7)
     for name in ROTATION_NAMES.values():
         m = rotation_matrix(name) * (np.pi / 180.0 / 131.0)
-        rows = _rows(m)
+        rows = to_rows(m)
         for _ in range(50):
             v = tuple(int(x) for x in rng.integers(-32768, 32768, 3))
             expected = m @ np.asarray(v, dtype=float)
-            assert np.allclose(_product(rows, v), expected, rtol=0.0, atol=1e-14)
+            assert np.allclose(product(rows, v), expected, rtol=0.0, atol=1e-14)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bridge.float_maps import affine, rows, vec3
 from bridge.records import STANDARD_GRAVITY_MPS2, ImuSample
 
 Vec3 = tuple[float, float, float]
@@ -185,9 +186,8 @@ IDENTITY_CALIBRATION = CalibrationSet()
 class Calibrator:
     """Applies a ``CalibrationSet`` to each sample; swap the set with ``set_calibration``.
 
-    The per-sample work is three affine maps of a 3-vector, kept as Python floats: numpy's
-    per-call cost on a 3-vector is larger than the arithmetic (about 0.9 us against 0.5 us a
-    vector here), and this runs for every sample."""
+    The per-sample work is three affine maps of a 3-vector, in Python floats
+    (``bridge.float_maps``)."""
 
     def __init__(self, calibration: CalibrationSet = IDENTITY_CALIBRATION) -> None:
         self.set_calibration(calibration)
@@ -196,14 +196,15 @@ class Calibrator:
         self.calibration = calibration
         c = calibration
         trim = c.trim_matrix()
-        self._gyro_bias = _floats(c.gyro_bias_rads)
-        self._gyro_tc = _floats(c.gyro_temp_coeff_rads_per_degc)
+        self._gyro_bias = vec3(c.gyro_bias_rads)
+        self._gyro_tc = vec3(c.gyro_temp_coeff_rads_per_degc)
         self._t_ref = float(c.reference_temperature_c)
-        self._gyro_m = _floats(trim @ np.diag(c.gyro_scale))
-        self._accel_offset = _floats(c.accel_offset_mps2)
-        self._accel_m = _floats(trim @ c.accel_matrix())
-        self._mag_offset = _floats(c.mag_offset_ut)
-        self._mag_m = _floats(trim @ c.mag_matrix())
+        self._temperature_term = not math.isnan(self._t_ref)
+        self._gyro_m = rows(trim @ np.diag(c.gyro_scale))
+        self._accel_offset = vec3(c.accel_offset_mps2)
+        self._accel_m = rows(trim @ c.accel_matrix())
+        self._mag_offset = vec3(c.mag_offset_ut)
+        self._mag_m = rows(trim @ c.mag_matrix())
         self._identity = c.is_identity()
 
     def apply(self, sample: ImuSample) -> ImuSample:
@@ -211,28 +212,12 @@ class Calibrator:
         if self._identity:
             return sample
         bias = self._gyro_bias
-        t_ref, temperature = self._t_ref, sample.temperature_c
-        if t_ref == t_ref and temperature == temperature:  # neither is NaN
-            dt = temperature - t_ref
+        if self._temperature_term and not math.isnan(sample.temperature_c):
+            dt = sample.temperature_c - self._t_ref
             tc = self._gyro_tc
             bias = (bias[0] + tc[0] * dt, bias[1] + tc[1] * dt, bias[2] + tc[2] * dt)
-        sample.gyro_rads = _affine(self._gyro_m, sample.gyro_rads, bias)
-        sample.accel_mps2 = _affine(self._accel_m, sample.accel_mps2, self._accel_offset)
+        sample.gyro_rads = affine(self._gyro_m, sample.gyro_rads, bias)
+        sample.accel_mps2 = affine(self._accel_m, sample.accel_mps2, self._accel_offset)
         if sample.mag_ut is not None:
-            sample.mag_ut = _affine(self._mag_m, sample.mag_ut, self._mag_offset)
+            sample.mag_ut = affine(self._mag_m, sample.mag_ut, self._mag_offset)
         return sample
-
-
-def _floats(values: Sequence[float] | np.ndarray) -> tuple[float, ...]:
-    """The values (a 3-vector, or a 3x3 matrix row-major) as a tuple of Python floats."""
-    return tuple(float(v) for v in np.asarray(values, dtype=float).reshape(-1))
-
-
-def _affine(m: tuple[float, ...], v: np.ndarray, offset: tuple[float, ...]) -> np.ndarray:
-    """``m @ (v - offset)`` with ``m`` row-major, as a float array."""
-    x, y, z = v.tolist() if type(v) is np.ndarray else (float(v[0]), float(v[1]), float(v[2]))
-    x -= offset[0]
-    y -= offset[1]
-    z -= offset[2]
-    a, b, c, d, e, f, g, h, i = m
-    return np.array((a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z))
