@@ -134,8 +134,10 @@ def test_the_list_completes_and_the_filter_narrows_it(bridge) -> None:
                 screen.query_one("#param-filter", Input).value = ""
                 await wait_until(pilot, lambda: len(table.shown) == count)
                 table.focus()
+                fetch = screen.params._fetch
                 await pilot.press("R")  # read all again: the same count comes back
-                assert screen.params.fetch_state is FetchState.LISTING
+                # A new fetch began (on a quick machine it may already be complete here).
+                assert screen.params._fetch is not fetch
                 await open_listed(pilot, app)
                 assert screen.params.count == count and screen.params.received == count
                 await pilot.press("escape")
