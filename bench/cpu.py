@@ -23,6 +23,10 @@ What runs, one measurement after the other:
   without a target.
 - **``imu-bridge run --sim`` at 200 Hz**: the bridge with its simulated Arduino (a thread of the
   same process), so the process's CPU is the bridge and the simulator together.
+- **The machine's floor, 200 Hz and 1 kHz** (``bench/cpu_floor.py``): a process that waits as
+  the bridge's loop does at the default rates and sends the due frame back in one datagram,
+  with none of the bridge's work, fed the same way. What it costs, any program with the bridge's
+  wake-ups pays on this machine; printed beside the targets, without a verdict.
 
 CPU share is the bridge process's user + system CPU time (/proc/PID/stat) over the wall time of
 the measuring window, as a percentage of one core; the window starts once the client is served
@@ -52,6 +56,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from cpu_floor import FloorMeasurement, measure_floor
 from soak import (
     SCENARIO,
     FrameMatcher,
@@ -283,7 +288,11 @@ def _verdict(ok: bool) -> str:
     return "met" if ok else "MISSED"
 
 
-def format_report(pty_runs: Sequence[PtyMeasurement], sim: SimMeasurement | None) -> str:
+def format_report(
+    pty_runs: Sequence[PtyMeasurement],
+    sim: SimMeasurement | None,
+    floors: Sequence[FloorMeasurement] = (),
+) -> str:
     lines = [
         f"{'measurement':<46} {'value':>10} {'target':>10}  verdict",
         "-" * 78,
@@ -328,6 +337,17 @@ def format_report(pty_runs: Sequence[PtyMeasurement], sim: SimMeasurement | None
             "<= 5 %",
             sim.cpu_percent <= CPU_TARGET_PERCENT,
         )
+    for f in floors:
+        row(
+            f"floor: the bridge's waits, no work, {f.rate_hz:g} Hz: CPU",
+            f"{f.cpu_percent:.2f} %",
+            "",
+            None,
+        )
+        p50 = percentile(f.latencies_s, 0.50)
+        p99 = percentile(f.latencies_s, 0.99)
+        row("  latency byte -> datagram p50 / p99", f"{p50 * 1e3:.3f}/{p99 * 1e3:.3f} ms", "", None)
+        row("  wake-ups a second", f"{f.wakeups_per_s:.0f}", "", None)
     lines.append("")
     lines.append(
         "CPU: process CPU time / wall time of the window, % of one core "
@@ -346,6 +366,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--short", action="store_true", help=f"{SHORT_SECONDS:g} s per measurement")
     parser.add_argument("--no-sim", action="store_true", help="skip the run --sim measurement")
+    parser.add_argument(
+        "--no-floor", action="store_true", help="skip the machine's floor (bench/cpu_floor.py)"
+    )
     args = parser.parse_args(argv)
     seconds = SHORT_SECONDS if args.short else args.seconds
     pty_runs = [
@@ -354,7 +377,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         measure_pty(1000.0, seconds, every_sample=True),
     ]
     sim = None if args.no_sim else measure_sim(200.0, seconds)
-    print(format_report(pty_runs, sim))
+    floors = [] if args.no_floor else [measure_floor(r, seconds) for r in (200.0, 1000.0)]
+    print(format_report(pty_runs, sim, floors))
     return 0
 
 

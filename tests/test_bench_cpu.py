@@ -42,3 +42,22 @@ def test_pty_measurement_carries_every_frame_and_is_judged() -> None:
     assert all(line.rstrip().endswith(("met", "MISSED")) for line in judged)
     assert f"{written}/{written}" in report
     assert report.count("wake-ups of the bridge a second") == 2
+
+
+def test_floor_sends_back_every_due_frame_and_is_not_judged() -> None:
+    floor = load_bench("cpu_floor")
+    cpu = load_script()
+    measured = floor.measure_floor(200.0, 1.0)
+    written = round((floor.WARMUP_S + 1.0) * 200)
+    assert measured.frames == written
+    # One frame in four is due at the default 50 Hz: each comes back, byte for byte.
+    assert measured.echoed == written // 4
+    assert measured.unmatched == 0
+    assert len(measured.latencies_s) > 0
+    assert all(math.isfinite(x) and x > 0 for x in measured.latencies_s)
+    # /proc counts CPU in 10 ms ticks: the floor's share of a 1 s window may round to none.
+    assert 0.0 <= measured.cpu_percent < 100.0
+    assert measured.wakeups_per_s >= 1
+    report = cpu.format_report([], None, [measured])
+    assert "floor: the bridge's waits, no work, 200 Hz: CPU" in report
+    assert not [line for line in report.splitlines() if line.rstrip().endswith(("met", "MISSED"))]
