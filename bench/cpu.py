@@ -69,6 +69,7 @@ from soak import (
     percentile,
     proc_cpu_s,
     proc_status_number,
+    write_all,
 )
 from soak import _positive_float as positive_float
 
@@ -143,16 +144,7 @@ class _Feed:
             pass
 
     def _write(self, data: bytes) -> float:
-        rest = data
-        while rest:
-            written = self.pty.write_some(rest)
-            if written is None:
-                raise RuntimeError("the bridge closed the serial port")
-            rest = rest[written:]
-            if rest:
-                assert self.pty.master is not None
-                select.select([], [self.pty.master], [], 0.05)
-        return time.monotonic()
+        return write_all(self.pty, data, "the bridge closed the serial port")
 
 
 def _default_config(directory: Path) -> None:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from soak import free_udp_port, proc_cpu_s, proc_status_number
+from soak import free_udp_port, proc_cpu_s, proc_status_number, write_all
 
 from bridge.loop_timing import HOLD_LEAD_S
 from bridge.protocol.binary import encode_sample
@@ -202,13 +202,8 @@ class _FloorFeed:
         raw, _ = self._imu.next_sample()
         assert raw.seq is not None
         frame = encode_sample(raw, raw.seq)
-        rest = frame
-        while rest:
-            written = self._pty.write_some(rest)
-            if written is None:
-                raise RuntimeError("the floor process closed the pty")
-            rest = rest[written:]
-        self._written_s[frame[:-1]] = time.monotonic()  # the frame ends with its delimiter
+        written_s = write_all(self._pty, frame, "the floor process closed the pty")
+        self._written_s[frame[:-1]] = written_s  # the frame ends with its delimiter
 
     def _receive(self) -> None:
         while True:

@@ -306,23 +306,7 @@ class DeviceFeed:
         self.books.garbage_bytes += len(data)
 
     def _write(self, data: bytes) -> float:
-        """Write all of ``data``, waiting for room in the pty buffer; the time of the last byte."""
-        rest = data
-        deadline = time.monotonic() + WRITE_TIMEOUT_S
-        while True:
-            written = self.pty.write_some(rest)
-            if written is None:
-                raise RuntimeError("the bridge closed the serial port during the soak")
-            rest = rest[written:]
-            now = time.monotonic()
-            if not rest:
-                return now
-            if now > deadline:
-                raise RuntimeError(
-                    f"the bridge read nothing from the serial port for {WRITE_TIMEOUT_S:g} s"
-                )
-            assert self.pty.master is not None
-            select.select([], [self.pty.master], [], 0.05)
+        return write_all(self.pty, data, "the bridge closed the serial port during the soak")
 
     def serve_host_commands(self) -> None:
         """Answer what the bridge sends the device: INFO on REQUEST_INFO, as the firmware."""
@@ -605,6 +589,25 @@ def bridge_offers_signing() -> bool:
         check=False,
     )
     return "--signing-key" in done.stdout
+
+
+def write_all(pty: PtyDevice, data: bytes, closed: str) -> float:
+    """Write all of ``data`` on the master side, waiting for room in the pty buffer; the time
+    of the last byte. ``closed``: the error when the far end has closed the port."""
+    rest = data
+    deadline = time.monotonic() + WRITE_TIMEOUT_S
+    while True:
+        written = pty.write_some(rest)
+        if written is None:
+            raise RuntimeError(closed)
+        rest = rest[written:]
+        now = time.monotonic()
+        if not rest:
+            return now
+        if now > deadline:
+            raise RuntimeError(f"nothing was read from the serial port for {WRITE_TIMEOUT_S:g} s")
+        assert pty.master is not None
+        select.select([], [pty.master], [], 0.05)
 
 
 def free_udp_port() -> int:
