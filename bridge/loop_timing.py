@@ -17,6 +17,10 @@ promises allow:
   wake-up of the sample that just went out; when it falls due while the loop waits for the
   frame a stream is due with, it waits for that frame (at most ``HOLD_LEAD_S`` late). At
   1 kHz with the default streams: two wake-ups per 20 ms, the hold's and the due frame's.
+- While the pipeline is ``idle`` (no sample for its link timeout: the device silent or
+  unplugged), a read waits up to ``idle_read_timeout_s`` instead of ``read_timeout_s``, and
+  the fixed work runs that seldom: about 20 wake-ups a second instead of 100 at the defaults.
+  A clock-driven stream still wakes the loop when it falls due.
 """
 
 from __future__ import annotations
@@ -35,18 +39,21 @@ a clock-driven stream's due time wakes the loop itself, so its rate does not dep
 
 
 class LoopTiming:
-    """The loop's read waits and service times. ``max_hold_s`` (0: no holds) and
-    ``read_timeout_s`` come from the pipeline's settings; ``sleep`` is the hold's (wall-clock)
-    sleep, so the clock it is used with must be the wall clock's too."""
+    """The loop's read waits and service times. ``max_hold_s`` (0: no holds),
+    ``read_timeout_s`` and ``idle_read_timeout_s`` come from the pipeline's settings;
+    ``sleep`` is the hold's (wall-clock) sleep, so the clock it is used with must be the wall
+    clock's too."""
 
     def __init__(
         self,
         max_hold_s: float,
         read_timeout_s: float,
+        idle_read_timeout_s: float = 0.0,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.max_hold_s = max_hold_s
         self.read_timeout_s = read_timeout_s
+        self.idle_read_timeout_s = idle_read_timeout_s
         self._sleep = sleep
         self.next_service_s = -math.inf
         self._clock_due_s = math.inf
@@ -54,11 +61,16 @@ class LoopTiming:
         """Turns that left the bytes waiting (for the benchmarks and tests)."""
 
     def before_read(
-        self, now_s: float, quiet_until_s: float, clock_quiet_until_s: float = math.inf
+        self,
+        now_s: float,
+        quiet_until_s: float,
+        clock_quiet_until_s: float = math.inf,
+        idle: bool = False,
     ) -> float:
         """Sleep through a hold if one is due now; how long the read may then wait (s).
         ``quiet_until_s``: the samples' (no sample-driven stream due for a sample stamped
-        before it); ``clock_quiet_until_s``: when the next clock-driven stream falls due."""
+        before it); ``clock_quiet_until_s``: when the next clock-driven stream falls due;
+        ``idle``: no sample is coming (the longer idle wait applies)."""
         self._clock_due_s = clock_quiet_until_s
         next_service_s = min(self.next_service_s, clock_quiet_until_s)
         hold_s = self._hold_s(now_s, min(quiet_until_s - HOLD_LEAD_S, next_service_s))
@@ -70,7 +82,8 @@ class LoopTiming:
             # The frame a stream waits for is about to arrive: a service falling due first
             # waits for it (within the lead) and runs in its wake-up, not one of its own.
             next_service_s = max(next_service_s, quiet_until_s + HOLD_LEAD_S)
-        return min(self.read_timeout_s, max(0.0, next_service_s - now_s))
+        longest_s = self.idle_read_timeout_s if idle else self.read_timeout_s
+        return min(longest_s, max(0.0, next_service_s - now_s))
 
     def serve_before_hold(self, now_s: float, quiet_until_s: float) -> bool:
         """Whether the fixed work runs now, before the read: the loop is awake and about to
@@ -90,12 +103,16 @@ class LoopTiming:
             return 0.0
         return min(until_s - now_s, self.max_hold_s)
 
-    def service_due(self, now_s: float, got_data: bool) -> bool:
+    def service_due(self, now_s: float, got_data: bool, idle: bool = False) -> bool:
         """After the read: whether the fixed work runs now (it is due, or the read brought
         nothing: a silent device still gets its health checked and MAVLink served); if so, the
-        next one is scheduled."""
+        next one is scheduled, ``SERVICE_INTERVAL_S`` on, or ``idle_read_timeout_s`` (if
+        longer) while ``idle``."""
         due_s = min(self.next_service_s, self._clock_due_s)
         if now_s >= due_s or not got_data:
-            self.next_service_s = now_s + SERVICE_INTERVAL_S
+            interval_s = SERVICE_INTERVAL_S
+            if idle:
+                interval_s = max(interval_s, self.idle_read_timeout_s)
+            self.next_service_s = now_s + interval_s
             return True
         return False

@@ -150,7 +150,8 @@ class Pipeline:
         self._invalid_sample_s = -math.inf
         self._last_warned: dict[str, float] = {}
         self._recording = (False, True)
-        self.timing = LoopTiming(settings.read_hold_max_s, settings.read_timeout_s)
+        s = settings
+        self.timing = LoopTiming(s.read_hold_max_s, s.read_timeout_s, s.idle_read_timeout_s)
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -182,18 +183,20 @@ class Pipeline:
         """One turn of the loop: read what the device sent and process it; service MAVLink,
         the link's health and the device's texts when they are due (``bridge.loop_timing``:
         while no stream is due, bytes are left waiting so that one wake-up takes several
-        frames; the sample a message carries is still processed as it arrives)."""
+        frames; the sample a message carries is still processed as it arrives; with no sample
+        for the link timeout, the loop waits and serves less often)."""
         endpoint = self.endpoint
         now, quiet_s = self.clock(), endpoint.quiet_until_s()
         if self.timing.serve_before_hold(now, quiet_s):
             self._service(now)  # it may change the streams
             now, quiet_s = self.clock(), endpoint.quiet_until_s()
-        wait_s = self.timing.before_read(now, quiet_s, endpoint.quiet_until_s(sample_driven=False))
-        data = self.source.read(wait_s)
+        idle = now - self.stats.last_sample_s >= self.settings.link_timeout_s
+        clock_quiet_s = endpoint.quiet_until_s(sample_driven=False)
+        data = self.source.read(self.timing.before_read(now, quiet_s, clock_quiet_s, idle))
         now = self.clock()
         if data:
             self.process(data, now)
-        if self.timing.service_due(now, bool(data)):
+        if self.timing.service_due(now, bool(data), idle):
             self._service(now)
 
     def _service(self, now: float) -> None:

@@ -70,6 +70,12 @@ class PipelineSettings:
     """How often link health (and the drop rate over the interval) is handed to the endpoint."""
     read_timeout_s: float = setting(0.01, unit="s", minimum=0.0, maximum=1.0)
     """How long one read of the byte source waits for data."""
+    idle_read_timeout_s: float = setting(0.05, unit="s", minimum=0.0, maximum=1.0)
+    """While no sample has come for ``link_timeout_s`` (the device silent, unplugged or not
+    sending yet): how long one read waits, and how seldom the loop's fixed work (MAVLink input,
+    health, reconnecting) runs. A bridge left running without its device then wakes about 20
+    times a second instead of 100; bytes from the device still wake it at once, and a ground
+    station's command waits at most this long."""
     read_hold_max_s: float = setting(0.02, unit="s", minimum=0.0, maximum=0.05)
     """Longest the loop leaves the device's bytes waiting while no MAVLink stream is due for
     the samples they carry, so that one turn handles several frames (0: handle every frame as

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import time
 from pathlib import Path
 
 from bridge_harness import Listener, RunningBridge
@@ -19,6 +21,7 @@ from bridge.mavlink.endpoint import EndpointSettings
 from bridge.pipeline import Pipeline
 from bridge.settings import PipelineSettings
 from bridge.source_factory import SourceSettings, open_source
+from bridge.sources.serial_port import SerialSettings, SerialSource
 
 
 def timing(max_hold_s: float = 0.01) -> tuple[LoopTiming, list[float]]:
@@ -172,3 +175,62 @@ def test_a_service_due_within_the_coming_hold_runs_before_it() -> None:
     off, _ = timing(max_hold_s=0.0)
     off.next_service_s = 1.001
     assert not off.serve_before_hold(1.0, quiet_until_s=1.02)
+
+
+def test_idle_the_read_waits_longer_and_the_fixed_work_runs_less_often() -> None:
+    slept: list[float] = []
+    loop = LoopTiming(0.02, read_timeout_s=0.01, idle_read_timeout_s=0.05, sleep=slept.append)
+    loop.next_service_s = 1.0
+    assert loop.service_due(1.0, got_data=False, idle=True)
+    assert math.isclose(loop.next_service_s, 1.05)
+    assert math.isclose(loop.before_read(1.0, quiet_until_s=-math.inf, idle=True), 0.05)
+    # Not idle: the usual wait and interval.
+    assert math.isclose(loop.before_read(1.0, quiet_until_s=-math.inf), 0.01)
+    assert loop.service_due(1.001, got_data=False)
+    assert math.isclose(loop.next_service_s, 1.001 + SERVICE_INTERVAL_S)
+    # A clock-driven stream (HEARTBEAT) due sooner still ends the idle wait when it falls due.
+    loop.service_due(2.0, got_data=False, idle=True)
+    wait_s = loop.before_read(2.0, -math.inf, clock_quiet_until_s=2.03, idle=True)
+    assert math.isclose(wait_s, 0.03)
+    assert slept == []  # no hold with no sample coming
+    # An idle wait shorter than the usual service interval never shortens the interval.
+    short = LoopTiming(0.02, read_timeout_s=0.01, idle_read_timeout_s=0.0, sleep=slept.append)
+    assert short.service_due(1.0, got_data=False, idle=True)
+    assert math.isclose(short.next_service_s, 1.0 + SERVICE_INTERVAL_S)
+    assert short.before_read(1.0, -math.inf, idle=True) == 0.0
+
+
+def test_a_silent_device_wakes_the_loop_about_20_times_a_second(tmp_path: Path) -> None:
+    master, slave = os.openpty()
+    port = os.ttyname(slave)
+    os.close(slave)
+    listener = Listener()
+    settings = PipelineSettings(
+        endpoint=EndpointSettings(outputs=(f"udpout:127.0.0.1:{listener.port}",))
+    )
+    pipeline = Pipeline(SerialSource(SerialSettings(port=port)), settings, clock=BridgeClock())
+    services: list[float] = []
+    serve = pipeline._service
+
+    def counted(now: float) -> None:
+        services.append(now)
+        serve(now)
+
+    pipeline._service = counted  # type: ignore[method-assign]
+    bridge = RunningBridge(pipeline).start()
+    try:
+        # The link counts as silent after its timeout (0.5 s); look from then on.
+        got = listener.collect_until("2 HEARTBEAT", lambda got: len(got.of("HEARTBEAT")) >= 2)
+        start = time.monotonic()
+        first = len(services)
+        listener.collect(1.0)
+        served = len(services) - first
+        elapsed_s = time.monotonic() - start
+    finally:
+        bridge.stop()
+        listener.close()
+        os.close(master)
+    assert got.of("HEARTBEAT")  # the clock-driven streams go on
+    # At most one service per idle wait (50 ms) and per HEARTBEAT, with room; a loaded machine
+    # only makes fewer. Without the idle wait it would be about 100 a second.
+    assert 1 <= served <= elapsed_s / settings.idle_read_timeout_s + 2 * elapsed_s + 5
