@@ -190,7 +190,7 @@ class Pipeline:
         if self.timing.serve_before_hold(now, quiet_s):
             self._service(now)  # it may change the streams
             now, quiet_s = self.clock(), endpoint.quiet_until_s()
-        idle = now - self.stats.last_sample_s >= self.settings.link_timeout_s
+        idle = not self.receiving(now)
         clock_quiet_s = endpoint.quiet_until_s(sample_driven=False)
         data = self.source.read(self.timing.before_read(now, quiet_s, clock_quiet_s, idle))
         now = self.clock()
@@ -393,16 +393,7 @@ class Pipeline:
 
     def send_command(self, command: HostCommand) -> None:
         self._host_seq = (self._host_seq + 1) & 0xFFFF
-        cmd = HostCommand(
-            command.type,
-            rate_hz=command.rate_hz,
-            gyro_fs_code=command.gyro_fs_code,
-            accel_fs_code=command.accel_fs_code,
-            dlpf_cfg=command.dlpf_cfg,
-            text_format=command.text_format,
-            seq=self._host_seq,
-        )
-        self.source.write(encode_command(cmd))
+        self.source.write(encode_command(dataclasses.replace(command, seq=self._host_seq)))
 
     def _on_source_event(self, kind: str, message: str) -> None:
         if kind == "disconnected":
@@ -425,10 +416,15 @@ class Pipeline:
         """A recorder's state, reported as MAV_SYS_STATUS_LOGGING (present, enabled, health)."""
         self._recording = (present, healthy)
 
+    def receiving(self, now: float) -> bool:
+        """Connected, with a sample within ``link_timeout_s``; else the loop idles."""
+        silent_s = now - self.stats.last_sample_s
+        return self.source.connected and silent_s < self.settings.link_timeout_s
+
     def health(self, now: float) -> LinkHealth:
         """The link as SYS_STATUS reports it; ``reason`` names the first problem found."""
         s = self.settings
-        receiving = self.source.connected and now - self.stats.last_sample_s < s.link_timeout_s
+        receiving = self.receiving(now)
         mag_present = self.info.mag_present if self.info is not None else True
         mag_ok = receiving and now - self._last_mag_s < s.mag_timeout_s
         stats = self.decoder.stats

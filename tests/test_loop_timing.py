@@ -220,17 +220,18 @@ def test_a_silent_device_wakes_the_loop_about_20_times_a_second(tmp_path: Path) 
     bridge = RunningBridge(pipeline).start()
     try:
         # The link counts as silent after its timeout (0.5 s); look from then on.
-        got = listener.collect_until("2 HEARTBEAT", lambda got: len(got.of("HEARTBEAT")) >= 2)
+        listener.collect_until("a HEARTBEAT", lambda got: bool(got.of("HEARTBEAT")))
+        assert not pipeline.receiving(pipeline.clock())
         start = time.monotonic()
         first = len(services)
-        listener.collect(1.0)
+        idle = listener.collect(2.0)
         served = len(services) - first
         elapsed_s = time.monotonic() - start
     finally:
         bridge.stop()
         listener.close()
         os.close(master)
-    assert got.of("HEARTBEAT")  # the clock-driven streams go on
+    assert idle.of("HEARTBEAT")  # the clock-driven streams go on while idle (1 Hz)
     # At most one service per idle wait (50 ms) and per HEARTBEAT, with room; a loaded machine
     # only makes fewer. Without the idle wait it would be about 100 a second.
     assert 1 <= served <= elapsed_s / settings.idle_read_timeout_s + 2 * elapsed_s + 5
