@@ -54,6 +54,16 @@ def test_reset_restarts_the_estimator_and_zeroes_position(tmp_path):
         sim.stop()
 
 
+def between(angle: float, first: float, last: float, tol: float) -> bool:
+    """``angle`` on the shorter arc from ``first`` to ``last`` (rad), within ``tol``."""
+
+    def wrap(x: float) -> float:
+        return math.remainder(x, math.tau)
+
+    offset, span = wrap(angle - first), wrap(last - first)
+    return min(0.0, span) - tol <= offset <= max(0.0, span) + tol
+
+
 def test_heading_command_asks_a_running_bridge(tmp_path, capsys):
     port = free_udp_port()
     sim, listener, bridge = simulated_bridge(
@@ -63,13 +73,20 @@ def test_heading_command_asks_a_running_bridge(tmp_path, capsys):
     try:
         # 1.5 s of samples (ATTITUDE at 50 Hz): the estimator has its heading.
         listener.collect_until("75 ATTITUDE", lambda got: len(got.of("ATTITUDE")) >= 75)
+
+        def heading_rad() -> float:
+            return bridge.pipeline.last_estimate.mag_heading_rad
+
+        # The heading still settles while the command runs (longer on a loaded machine): the
+        # answer is the bridge's heading at some moment between the asking and the answer.
+        before = heading_rad()
         assert main(["heading", *ask]) == 0
         rad = float(capsys.readouterr().out)
+        assert between(rad, before, heading_rad(), tol=math.radians(2))
+        before = heading_rad()
         assert main(["heading", "--deg", *ask]) == 0
-        deg = float(capsys.readouterr().out)
-        expected = bridge.pipeline.last_estimate.mag_heading_rad
-        assert math.isclose(rad, expected, abs_tol=math.radians(2))
-        assert math.isclose(deg, math.degrees(expected) % 360.0, abs_tol=2.0)
+        deg = math.radians(float(capsys.readouterr().out))
+        assert between(deg, before, heading_rad(), tol=math.radians(2))
     finally:
         bridge.stop()
         listener.close()
