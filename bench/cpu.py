@@ -23,6 +23,10 @@ What runs, one measurement after the other:
   without a target.
 - **``imu-bridge run --sim`` at 200 Hz**: the bridge with its simulated Arduino (a thread of the
   same process), so the process's CPU is the bridge and the simulator together.
+- **With ``--ablation``, the bridge with the ekf's updates skipped, 200 Hz and 1 kHz**
+  (``bench/cpu_ablation.py``): the same pty runs, the estimator's prediction and corrections
+  taken out after its first sample. Its CPU is the most any faster estimator, compiled or not,
+  could save; printed without a verdict.
 - **The machine's floor, 200 Hz and 1 kHz** (``bench/cpu_floor.py``): a process that waits as
   the bridge's loop does at the default rates and sends the due frame back in one datagram,
   with none of the bridge's work, fed the same way. What it costs, any program with the bridge's
@@ -90,6 +94,8 @@ LATENCY_P99_TARGET_S = 0.002
 WRITE_TICK_S = 0.001
 """Frames due are written at most every millisecond, as USB full speed delivers them."""
 
+ABLATION_SCRIPT = Path(__file__).resolve().parent / "cpu_ablation.py"
+
 SWITCHES = "voluntary_ctxt_switches"
 """The /proc/PID/status field counting the times the bridge slept and was woken."""
 
@@ -103,6 +109,8 @@ class PtyMeasurement:
     rate_hz: float
     every_sample: bool
     """The ground station asked RAW_IMU at the sample rate (else: the default rates)."""
+    ablated: bool
+    """The bridge ran with the ekf's updates skipped (``bench/cpu_ablation.py``)."""
     window_s: float
     cpu_percent: float
     frames: int
@@ -152,15 +160,20 @@ def _default_config(directory: Path) -> None:
     (directory / "config.toml").write_text("", encoding="utf-8")
 
 
-def measure_pty(rate_hz: float, seconds: float, every_sample: bool = False) -> PtyMeasurement:
+def measure_pty(
+    rate_hz: float, seconds: float, every_sample: bool = False, ablated: bool = False
+) -> PtyMeasurement:
     """The bridge on a pty fed at ``rate_hz`` for ``WARMUP_S`` + ``seconds``; the ground
-    station asks RAW_IMU with ``every_sample`` or leaves the default rates."""
+    station asks RAW_IMU with ``every_sample`` or leaves the default rates; ``ablated`` starts
+    the bridge with the ekf's updates skipped."""
     with tempfile.TemporaryDirectory(prefix="imu-bridge-cpu-") as tmp:
         directory = Path(tmp)
         _default_config(directory)
         udp_port = free_udp_port()
         pty = PtyDevice("the CPU benchmark")
         command = bridge_command(pty.slave_name, udp_port, directory, None)
+        if ablated:
+            command[1:3] = [str(ABLATION_SCRIPT)]  # in place of "-m bridge.cli"
         with open(directory / "bridge.log", "wb") as log_file:
             bridge = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
         client = GoodClient(udp_port, None, round(1e6 / rate_hz) if every_sample else None)
@@ -187,6 +200,7 @@ def measure_pty(rate_hz: float, seconds: float, every_sample: bool = False) -> P
     return PtyMeasurement(
         rate_hz=rate_hz,
         every_sample=every_sample,
+        ablated=ablated,
         window_s=window_s,
         cpu_percent=100.0 * (cpu_end - cpu_start) / window_s,
         frames=feed.frames,
@@ -295,9 +309,11 @@ def format_report(
         lines.append(f"{name:<46} {value:>10} {target:>10}  {verdict}")
 
     for m in pty_runs:
-        judged = not m.every_sample
+        judged = not (m.every_sample or m.ablated)
         streams = "RAW_IMU with every sample" if m.every_sample else "default streams"
         where = f"bridge, pty at {m.rate_hz:g} Hz, {streams}"
+        if m.ablated:
+            where = f"ablation: ekf updates skipped, pty at {m.rate_hz:g} Hz"
         cpu_ok = m.cpu_percent <= CPU_TARGET_PERCENT
         row(
             f"{where}: CPU",
@@ -361,6 +377,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--no-floor", action="store_true", help="skip the machine's floor (bench/cpu_floor.py)"
     )
+    parser.add_argument(
+        "--ablation",
+        action="store_true",
+        help="also run the bridge with the ekf's updates skipped, at 200 Hz and 1 kHz "
+        "(bench/cpu_ablation.py): the most a faster estimator could save",
+    )
     args = parser.parse_args(argv)
     seconds = SHORT_SECONDS if args.short else args.seconds
     pty_runs = [
@@ -368,6 +390,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         measure_pty(1000.0, seconds),
         measure_pty(1000.0, seconds, every_sample=True),
     ]
+    if args.ablation:
+        pty_runs += [measure_pty(r, seconds, ablated=True) for r in (200.0, 1000.0)]
     sim = None if args.no_sim else measure_sim(200.0, seconds)
     floors = [] if args.no_floor else [measure_floor(r, seconds) for r in (200.0, 1000.0)]
     print(format_report(pty_runs, sim, floors))

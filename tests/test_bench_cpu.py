@@ -61,3 +61,36 @@ def test_floor_sends_back_every_due_frame_and_is_not_judged() -> None:
     report = cpu.format_report([], None, [measured])
     assert "floor: the bridge's waits, no work, 200 Hz: CPU" in report
     assert not [line for line in report.splitlines() if line.rstrip().endswith(("met", "MISSED"))]
+
+
+def test_ablation_skips_the_ekf_updates_after_the_first_sample_and_can_be_undone() -> None:
+    ablation = load_bench("cpu_ablation")
+    from bridge.fusion.ekf import EkfEstimator
+
+    turning = ([0.0, 0.0, 1.0], [0.0, 0.0, -9.80665], None, 0.01)  # 1 rad/s about down, level
+    restore = ablation.skip_ekf_updates()
+    try:
+        ekf = EkfEstimator(100.0)
+        ekf.update(*turning)  # the first sample initialises, as for a user
+        first = ekf.quaternion.copy()
+        for _ in range(50):
+            ekf.update(*turning)
+        assert (ekf.quaternion == first).all(), "no update ran after the first sample"
+    finally:
+        restore()
+    for _ in range(50):
+        ekf.update(*turning)
+    turned = 2.0 * math.atan2(abs(float(ekf.quaternion[3])), abs(float(ekf.quaternion[0])))
+    assert turned > 0.4, "the real update is back: half a second at 1 rad/s turns it"
+
+
+def test_ablated_bridge_runs_on_the_pty_and_is_not_judged() -> None:
+    cpu = load_script()
+    ablated = cpu.measure_pty(200.0, 1.0, ablated=True)
+    written = round((cpu.WARMUP_S + 1.0) * 200)
+    assert ablated.frames == written
+    assert 0 < ablated.matched < written  # the default RAW_IMU rate carries one in four
+    assert len(ablated.latencies_s) > 0
+    report = cpu.format_report([ablated], None)
+    assert "ablation: ekf updates skipped, pty at 200 Hz: CPU" in report
+    assert not [line for line in report.splitlines() if line.rstrip().endswith(("met", "MISSED"))]
