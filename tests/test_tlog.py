@@ -3,15 +3,18 @@ clock; a truncated tail; and the endpoint's hook that logs both directions."""
 
 from __future__ import annotations
 
+import socket
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
 from bridge_harness import free_udp_port
 
 from bridge.mavlink import mavutil
 from bridge.mavlink.connection import DIALECT
 from bridge.mavlink.endpoint import EndpointSettings, MavlinkEndpoint
+from bridge.records import Estimate, EstimatorFlags, ImuSample, RawSample
 from bridge.tlog import TlogReadStats, TlogWriter, iter_tlog, packet_length
 
 START_S = 1_765_000_000.0
@@ -186,3 +189,56 @@ def test_the_endpoint_logs_what_it_sends_once_and_what_it_receives(tmp_path: Pat
     assert ("PING", 255) in logged and ("PING", 1) in logged
     assert logged.index(("PING", 255)) < logged.index(("PING", 1))
     assert len(logged) == 4
+
+
+def test_the_sample_streams_are_logged_once_a_round_over_two_connections(tmp_path: Path) -> None:
+    """RAW_IMU and the other sample streams are framed per connection from one packed payload
+    (``bridge.mavlink.wire``): each round's message is logged once, as the first connection
+    sent it, and reads back with the values sent."""
+    receivers = []
+    for _ in range(2):
+        receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        receiver.bind(("127.0.0.1", 0))
+        receivers.append(receiver)
+    settings = EndpointSettings(
+        outputs=tuple(f"udpout:127.0.0.1:{r.getsockname()[1]}" for r in receivers)
+    )
+    endpoint = MavlinkEndpoint(settings, clock=lambda: 0.0)
+    path = tmp_path / "samples.tlog"
+    tlog = TlogWriter(path, None, clock=FakeClock())
+    endpoint.attach_tlog(tlog)
+    rounds = 3
+    try:
+        endpoint.open()
+        for i in range(rounds):
+            time_s = 1.0 + 0.02 * i
+            sample = ImuSample(
+                time_s=time_s,
+                dt_s=0.005,
+                gyro_rads=np.array([0.0, 0.0, 0.1]),
+                accel_mps2=np.array([0.0, 0.0, -9.80665]),
+                mag_ut=None,
+                temperature_c=25.0,
+                raw=RawSample(accel=(1, 2, 3 + i), gyro=(4, 5, 6), mag=(7, 8, 9)),
+            )
+            estimate = Estimate(
+                time_s=time_s,
+                quaternion=np.array([1.0, 0.0, 0.0, 0.0]),
+                euler_rad=np.zeros(3),
+                rates_rads=np.array([0.0, 0.0, 0.1]),
+                velocity_mps=np.zeros(3),
+                position_m=np.zeros(3),
+                mag_heading_rad=0.0,
+                flags=EstimatorFlags.INITIALISED,
+            )
+            endpoint.publish(sample, estimate)
+    finally:
+        endpoint.close()
+        tlog.close()
+        for receiver in receivers:
+            receiver.close()
+    logged = read_back(path)
+    raw = [m for m in logged if m.get_type() == "RAW_IMU"]
+    assert [m.zacc for m in raw] == [3 + i for i in range(rounds)]
+    for name in ("SCALED_IMU", "HIGHRES_IMU", "ATTITUDE", "ATTITUDE_QUATERNION"):
+        assert [m.get_type() for m in logged].count(name) == rounds, name

@@ -16,6 +16,7 @@ import logging
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
+from bridge.mavlink import wire
 from bridge.mavlink.rate_limit import TokenBucket
 from bridge.mavlink.streams import StreamSchedule
 from bridge.mavlink.udp_transport import DatagramWriter
@@ -85,6 +86,26 @@ class Client:
             return
         link.packets_sent += 1
         link.traffic.sent(msg)
+
+    def send_packed(self, cls: Any, payload: bytes) -> None:
+        """Send a message of pymavlink class ``cls`` as its packed ``payload``
+        (``bridge.mavlink.wire``), with this client's sequence number, as ``send`` would an
+        unsigned message; the caller checked that this client does not sign."""
+        mav = self.mav
+        packet = wire.frame(mav, cls, payload)
+        link = self.link
+        try:
+            mav.file.write(packet)
+        except OSError as exc:
+            link.send_errors += 1
+            if link.send_errors == 1:
+                log.warning("sending on MAVLink connection %s failed: %s", self.name, exc)
+            return
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(packet)
+        link.packets_sent += 1
+        link.traffic.sent_packet(payload, packet)
 
     def begin_datagram(self) -> bool:
         """Gather what is sent until ``end_datagram`` into as few datagrams as hold it; False

@@ -272,7 +272,7 @@ class MavlinkEndpoint:
                 last_change[index] = key
                 changed = (*changed, change_id)
         now_s = sample.time_s
-        built: dict[tuple[int, bool], Any] = {}
+        built: dict[tuple[int, ...], Any] = {}
         one_datagram = self._settings.one_datagram_per_sample
         for link in self._clients():
             due = link.schedule.due_ids(now_s, sample_driven=True)

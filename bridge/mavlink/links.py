@@ -133,6 +133,9 @@ class TrafficLog:
     def __init__(self) -> None:
         self.writer: TlogWriter | None = None
         self._round = 0
+        self._packets_mark: tuple[int, int] | None = None
+        self._packets_logged: set[int] = set()
+        """``id``s of the payloads logged in the round ``_packets_mark`` names."""
 
     def new_round(self) -> None:
         self._round += 1
@@ -146,6 +149,22 @@ class TrafficLog:
             return
         setattr(msg, _LOGGED_AS, mark)
         writer.write(msg.get_msgbuf())
+
+    def sent_packet(self, payload: bytes, packet: bytes) -> None:
+        """``packet`` was sent, framed from ``payload`` (``Client.send_packed``): logged with
+        the first connection that got that payload in this round, as ``sent`` logs a message
+        object (the payload stays alive for the whole round, so its ``id`` is its own)."""
+        writer = self.writer
+        if writer is None:
+            return
+        mark = (id(writer), self._round)
+        if self._packets_mark != mark:
+            self._packets_mark = mark
+            self._packets_logged = set()
+        if id(payload) in self._packets_logged:
+            return
+        self._packets_logged.add(id(payload))
+        writer.write(packet)
 
     def received(self, msg: Any) -> None:
         if self.writer is not None:

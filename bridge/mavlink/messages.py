@@ -105,29 +105,36 @@ def temperature_cdegc(temperature_c: float) -> int:
     return 1 if value == 0 else value
 
 
-def raw_imu(sample: ImuSample) -> mavlink2.MAVLink_raw_imu_message | None:
-    """RAW_IMU: the counts exactly as the device sent them (MPU axes; magnetometer in AK8963
-    axes), or None when the sample carries no raw record."""
+def raw_imu_fields(sample: ImuSample) -> tuple[int, ...] | None:
+    """RAW_IMU's fields in wire order: the counts exactly as the device sent them (MPU axes;
+    magnetometer in AK8963 axes), or None when the sample carries no raw record."""
     raw = sample.raw
     if raw is None:
         return None
-    ax, ay, az = (saturate_int16(v) for v in raw.accel)
-    gx, gy, gz = (saturate_int16(v) for v in raw.gyro)
-    mx, my, mz = (saturate_int16(v) for v in raw.mag)
-    return mavlink2.MAVLink_raw_imu_message(
-        time_usec=time_usec(sample.time_s),
-        xacc=ax,
-        yacc=ay,
-        zacc=az,
-        xgyro=gx,
-        ygyro=gy,
-        zgyro=gz,
-        xmag=mx,
-        ymag=my,
-        zmag=mz,
-        id=0,
-        temperature=temperature_cdegc(sample.temperature_c),
+    ax, ay, az = raw.accel
+    gx, gy, gz = raw.gyro
+    mx, my, mz = raw.mag
+    s = saturate_int16
+    return (
+        time_usec(sample.time_s),
+        s(ax),
+        s(ay),
+        s(az),
+        s(gx),
+        s(gy),
+        s(gz),
+        s(mx),
+        s(my),
+        s(mz),
+        0,  # id: the first IMU
+        temperature_cdegc(sample.temperature_c),
     )
+
+
+def raw_imu(sample: ImuSample) -> mavlink2.MAVLink_raw_imu_message | None:
+    """RAW_IMU (``raw_imu_fields``), or None when the sample carries no raw record."""
+    fields = raw_imu_fields(sample)
+    return None if fields is None else mavlink2.MAVLink_raw_imu_message(*fields)
 
 
 def _vec3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float, float]:
@@ -145,33 +152,41 @@ def _floats3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float,
     return (float(a), float(b), float(c))
 
 
-def scaled_imu(sample: ImuSample, mag_ut: np.ndarray | None) -> mavlink2.MAVLink_scaled_imu_message:
-    """SCALED_IMU: calibrated body-frame values in mG, mrad/s and mgauss.
+def scaled_imu_fields(sample: ImuSample, mag_ut: np.ndarray | None) -> tuple[int, ...]:
+    """SCALED_IMU's fields in wire order: calibrated body-frame values in mG, mrad/s and
+    mgauss.
 
     ``mag_ut`` is the latest magnetometer reading (held between fresh ones), None if never.
     """
-    ax, ay, az = (saturate_int16(v * MG_PER_MPS2) for v in _floats3(sample.accel_mps2))
-    gx, gy, gz = (saturate_int16(v * 1000.0) for v in _floats3(sample.gyro_rads))
-    mx, my, mz = (saturate_int16(v * MGAUSS_PER_UT) for v in _floats3(mag_ut))
-    return mavlink2.MAVLink_scaled_imu_message(
-        time_boot_ms=time_boot_ms(sample.time_s),
-        xacc=ax,
-        yacc=ay,
-        zacc=az,
-        xgyro=gx,
-        ygyro=gy,
-        zgyro=gz,
-        xmag=mx,
-        ymag=my,
-        zmag=mz,
-        temperature=temperature_cdegc(sample.temperature_c),
+    ax, ay, az = _floats3(sample.accel_mps2)
+    gx, gy, gz = _floats3(sample.gyro_rads)
+    mx, my, mz = _floats3(mag_ut)
+    s = saturate_int16
+    return (
+        time_boot_ms(sample.time_s),
+        s(ax * MG_PER_MPS2),
+        s(ay * MG_PER_MPS2),
+        s(az * MG_PER_MPS2),
+        s(gx * 1000.0),
+        s(gy * 1000.0),
+        s(gz * 1000.0),
+        s(mx * MGAUSS_PER_UT),
+        s(my * MGAUSS_PER_UT),
+        s(mz * MGAUSS_PER_UT),
+        temperature_cdegc(sample.temperature_c),
     )
 
 
-def highres_imu(
+def scaled_imu(sample: ImuSample, mag_ut: np.ndarray | None) -> mavlink2.MAVLink_scaled_imu_message:
+    """SCALED_IMU (``scaled_imu_fields``)."""
+    return mavlink2.MAVLink_scaled_imu_message(*scaled_imu_fields(sample, mag_ut))
+
+
+def highres_imu_fields(
     sample: ImuSample, mag_ut: np.ndarray | None, mag_updated: bool
-) -> mavlink2.MAVLink_highres_imu_message:
-    """HIGHRES_IMU: SI floats, field in gauss; ``fields_updated`` says what is new.
+) -> tuple[float | int, ...]:
+    """HIGHRES_IMU's fields in wire order: SI floats, field in gauss; ``fields_updated`` says
+    what is new.
 
     ``mag_updated``: a fresh magnetometer reading arrived since this link's previous
     HIGHRES_IMU. There is no barometer: the pressure fields are 0 and never flagged.
@@ -179,76 +194,81 @@ def highres_imu(
     updated = HIGHRES_ACC | HIGHRES_GYRO
     if mag_updated and mag_ut is not None:
         updated |= HIGHRES_MAG
-    temperature = 0.0
-    if not math.isnan(f32(sample.temperature_c)):
-        temperature = f32(sample.temperature_c)
+    temperature = f32(sample.temperature_c)
+    if temperature == temperature:  # not NaN
         updated |= HIGHRES_TEMPERATURE
-    ax, ay, az = _vec3(sample.accel_mps2)
-    gx, gy, gz = _vec3(sample.gyro_rads)
-    mx, my, mz = (f32(v * GAUSS_PER_UT) for v in _vec3(mag_ut))
-    return mavlink2.MAVLink_highres_imu_message(
-        time_usec=time_usec(sample.time_s),
-        xacc=ax,
-        yacc=ay,
-        zacc=az,
-        xgyro=gx,
-        ygyro=gy,
-        zgyro=gz,
-        xmag=mx,
-        ymag=my,
-        zmag=mz,
-        abs_pressure=0.0,
-        diff_pressure=0.0,
-        pressure_alt=0.0,
-        temperature=temperature,
-        fields_updated=updated,
-        id=0,
+    else:
+        temperature = 0.0
+    mx, my, mz = _vec3(mag_ut)
+    return (
+        time_usec(sample.time_s),
+        *_vec3(sample.accel_mps2),
+        *_vec3(sample.gyro_rads),
+        f32(mx * GAUSS_PER_UT),
+        f32(my * GAUSS_PER_UT),
+        f32(mz * GAUSS_PER_UT),
+        0.0,  # abs_pressure
+        0.0,  # diff_pressure
+        0.0,  # pressure_alt
+        temperature,
+        updated,
+        0,  # id: the first IMU
     )
 
 
+def highres_imu(
+    sample: ImuSample, mag_ut: np.ndarray | None, mag_updated: bool
+) -> mavlink2.MAVLink_highres_imu_message:
+    """HIGHRES_IMU (``highres_imu_fields``)."""
+    return mavlink2.MAVLink_highres_imu_message(*highres_imu_fields(sample, mag_ut, mag_updated))
+
+
+def attitude_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...]:
+    """ATTITUDE's fields in wire order: roll, pitch, yaw (rad) and body rates (rad/s)."""
+    return (time_boot_ms(time_s), *_vec3(estimate.euler_rad), *_vec3(estimate.rates_rads))
+
+
 def attitude(time_s: float, estimate: Estimate) -> mavlink2.MAVLink_attitude_message:
-    """ATTITUDE: roll, pitch, yaw (rad) and body rates (rad/s)."""
-    roll, pitch, yaw = _vec3(estimate.euler_rad)
-    p, q, r = _vec3(estimate.rates_rads)
-    return mavlink2.MAVLink_attitude_message(
-        time_boot_ms=time_boot_ms(time_s),
-        roll=roll,
-        pitch=pitch,
-        yaw=yaw,
-        rollspeed=p,
-        pitchspeed=q,
-        yawspeed=r,
+    """ATTITUDE (``attitude_fields``)."""
+    return mavlink2.MAVLink_attitude_message(*attitude_fields(time_s, estimate))
+
+
+def attitude_quaternion_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...]:
+    """ATTITUDE_QUATERNION's fields in wire order, ``repr_offset_q`` flattened: q1..q4 = w, x,
+    y, z; repr_offset_q all zero ("not supported")."""
+    w, x, y, z = _first(estimate.quaternion, 4)
+    return (
+        time_boot_ms(time_s),
+        f32(w),
+        f32(x),
+        f32(y),
+        f32(z),
+        *_vec3(estimate.rates_rads),
+        0.0,
+        0.0,
+        0.0,
+        0.0,
     )
 
 
 def attitude_quaternion(
     time_s: float, estimate: Estimate
 ) -> mavlink2.MAVLink_attitude_quaternion_message:
-    """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z; repr_offset_q all zero ("not supported")."""
-    w, x, y, z = (f32(v) for v in _first(estimate.quaternion, 4))
-    p, q, r = _vec3(estimate.rates_rads)
-    return mavlink2.MAVLink_attitude_quaternion_message(
-        time_boot_ms=time_boot_ms(time_s),
-        q1=w,
-        q2=x,
-        q3=y,
-        q4=z,
-        rollspeed=p,
-        pitchspeed=q,
-        yawspeed=r,
-        repr_offset_q=[0.0, 0.0, 0.0, 0.0],
-    )
+    """ATTITUDE_QUATERNION (``attitude_quaternion_fields``)."""
+    fields = attitude_quaternion_fields(time_s, estimate)
+    return mavlink2.MAVLink_attitude_quaternion_message(*fields[:8], list(fields[8:]))
+
+
+def local_position_ned_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...]:
+    """LOCAL_POSITION_NED's fields in wire order: position (m) and velocity (m/s) in NED."""
+    return (time_boot_ms(time_s), *_vec3(estimate.position_m), *_vec3(estimate.velocity_mps))
 
 
 def local_position_ned(
     time_s: float, estimate: Estimate
 ) -> mavlink2.MAVLink_local_position_ned_message:
-    """LOCAL_POSITION_NED: position (m) and velocity (m/s) in NED."""
-    x, y, z = _vec3(estimate.position_m)
-    vx, vy, vz = _vec3(estimate.velocity_mps)
-    return mavlink2.MAVLink_local_position_ned_message(
-        time_boot_ms=time_boot_ms(time_s), x=x, y=y, z=z, vx=vx, vy=vy, vz=vz
-    )
+    """LOCAL_POSITION_NED (``local_position_ned_fields``)."""
+    return mavlink2.MAVLink_local_position_ned_message(*local_position_ned_fields(time_s, estimate))
 
 
 def covariance_triangle(matrix: np.ndarray) -> list[float]:

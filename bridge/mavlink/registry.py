@@ -101,6 +101,19 @@ Builder = Callable[[Published, float, bool], Any]
 """(state, time_s, mag_updated) -> message, or None when there is nothing to send."""
 Request = Callable[[Published, float], tuple[int, Any]]
 """(state, clock_s) -> (MAV_RESULT, message or None) for REQUEST_MESSAGE."""
+Fields = Callable[[Published, float, bool], "tuple[Any, ...] | None"]
+"""(state, time_s, mag_updated) -> the message's field values in wire order, or None when
+there is nothing to send."""
+
+
+@dataclass(frozen=True, slots=True)
+class WireForm:
+    """How a sample-driven message is sent without a pymavlink object (``bridge.mavlink.wire``):
+    its pymavlink class (id, CRC extra, ``struct``) and what gives its field values. The row's
+    ``build`` makes the same message as an object, from the same values."""
+
+    cls: Any
+    fields: Fields
 
 
 class Driver(enum.Enum):
@@ -130,6 +143,7 @@ class MessageRow:
     mag_flagged: bool = False
     change_key: Callable[[Published], Hashable] | None = None
     request: Request | None = None
+    wire: WireForm | None = None
 
     @property
     def name(self) -> str:
@@ -163,9 +177,19 @@ def _raw_imu(s: Published, t: float, mag_updated: bool) -> Any:
     return messages.raw_imu(s.sample)
 
 
+def _raw_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...] | None:
+    assert s.sample is not None
+    return messages.raw_imu_fields(s.sample)
+
+
 def _scaled_imu(s: Published, t: float, mag_updated: bool) -> Any:
     assert s.sample is not None
     return messages.scaled_imu(s.sample, s.mag_ut)
+
+
+def _scaled_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
+    assert s.sample is not None
+    return messages.scaled_imu_fields(s.sample, s.mag_ut)
 
 
 def _highres_imu(s: Published, t: float, mag_updated: bool) -> Any:
@@ -173,9 +197,19 @@ def _highres_imu(s: Published, t: float, mag_updated: bool) -> Any:
     return messages.highres_imu(s.sample, s.mag_ut, mag_updated)
 
 
+def _highres_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
+    assert s.sample is not None
+    return messages.highres_imu_fields(s.sample, s.mag_ut, mag_updated)
+
+
 def _attitude(s: Published, t: float, mag_updated: bool) -> Any:
     assert s.estimate is not None
     return messages.attitude(t, s.estimate)
+
+
+def _attitude_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
+    assert s.estimate is not None
+    return messages.attitude_fields(t, s.estimate)
 
 
 def _attitude_quaternion(s: Published, t: float, mag_updated: bool) -> Any:
@@ -183,9 +217,19 @@ def _attitude_quaternion(s: Published, t: float, mag_updated: bool) -> Any:
     return messages.attitude_quaternion(t, s.estimate)
 
 
+def _attitude_quaternion_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
+    assert s.estimate is not None
+    return messages.attitude_quaternion_fields(t, s.estimate)
+
+
 def _local_position_ned(s: Published, t: float, mag_updated: bool) -> Any:
     assert s.estimate is not None
     return messages.local_position_ned(t, s.estimate)
+
+
+def _local_position_ned_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
+    assert s.estimate is not None
+    return messages.local_position_ned_fields(t, s.estimate)
 
 
 def _odometry(s: Published, t: float, mag_updated: bool) -> Any:
@@ -249,8 +293,22 @@ TEMPORARILY = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
 M = mavlink2
 ROWS: tuple[MessageRow, ...] = (
     # Sample-driven, in sending order. RAW_IMU fails without a raw record (replays of SI data).
-    MessageRow(M.MAVLINK_MSG_ID_RAW_IMU, SAMPLE, _raw_imu, "imu_rate_hz", RAW_SENSORS),
-    MessageRow(M.MAVLINK_MSG_ID_SCALED_IMU, SAMPLE, _scaled_imu, "imu_rate_hz", RAW_SENSORS),
+    MessageRow(
+        M.MAVLINK_MSG_ID_RAW_IMU,
+        SAMPLE,
+        _raw_imu,
+        "imu_rate_hz",
+        RAW_SENSORS,
+        wire=WireForm(M.MAVLink_raw_imu_message, _raw_imu_fields),
+    ),
+    MessageRow(
+        M.MAVLINK_MSG_ID_SCALED_IMU,
+        SAMPLE,
+        _scaled_imu,
+        "imu_rate_hz",
+        RAW_SENSORS,
+        wire=WireForm(M.MAVLink_scaled_imu_message, _scaled_imu_fields),
+    ),
     MessageRow(
         M.MAVLINK_MSG_ID_HIGHRES_IMU,
         SAMPLE,
@@ -258,14 +316,23 @@ ROWS: tuple[MessageRow, ...] = (
         "imu_rate_hz",
         RAW_SENSORS,
         mag_flagged=True,
+        wire=WireForm(M.MAVLink_highres_imu_message, _highres_imu_fields),
     ),
-    MessageRow(M.MAVLINK_MSG_ID_ATTITUDE, SAMPLE, _attitude, "attitude_rate_hz", EXTRA1),
+    MessageRow(
+        M.MAVLINK_MSG_ID_ATTITUDE,
+        SAMPLE,
+        _attitude,
+        "attitude_rate_hz",
+        EXTRA1,
+        wire=WireForm(M.MAVLink_attitude_message, _attitude_fields),
+    ),
     MessageRow(
         M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
         SAMPLE,
         _attitude_quaternion,
         "attitude_rate_hz",
         EXTRA1,
+        wire=WireForm(M.MAVLink_attitude_quaternion_message, _attitude_quaternion_fields),
     ),
     MessageRow(
         M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -273,6 +340,7 @@ ROWS: tuple[MessageRow, ...] = (
         _local_position_ned,
         "position_rate_hz",
         POSITION,
+        wire=WireForm(M.MAVLink_local_position_ned_message, _local_position_ned_fields),
     ),
     MessageRow(M.MAVLINK_MSG_ID_ODOMETRY, SAMPLE, _odometry, "position_rate_hz", POSITION),
     MessageRow(  # EST_FLAGS
