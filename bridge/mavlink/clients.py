@@ -80,9 +80,7 @@ class Client:
         try:
             self.mav.send(msg)
         except OSError as exc:
-            link.send_errors += 1
-            if link.send_errors == 1:
-                log.warning("sending on MAVLink connection %s failed: %s", self.name, exc)
+            self._send_failed(exc)
             return
         link.packets_sent += 1
         link.traffic.sent(msg)
@@ -97,9 +95,7 @@ class Client:
         try:
             mav.file.write(packet)
         except OSError as exc:
-            link.send_errors += 1
-            if link.send_errors == 1:
-                log.warning("sending on MAVLink connection %s failed: %s", self.name, exc)
+            self._send_failed(exc)
             return
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
@@ -121,9 +117,13 @@ class Client:
         try:
             self.mav.file.end()
         except OSError as exc:
-            self.link.send_errors += 1
-            if self.link.send_errors == 1:
-                log.warning("sending on MAVLink connection %s failed: %s", self.name, exc)
+            self._send_failed(exc)
+
+    def _send_failed(self, exc: OSError) -> None:
+        """A send failed: counted on the output, logged the first time."""
+        self.link.send_errors += 1
+        if self.link.send_errors == 1:
+            log.warning("sending on MAVLink connection %s failed: %s", self.name, exc)
 
     # commands.CommandLink
     def knows_stream(self, msg_id: int) -> bool:

@@ -128,20 +128,22 @@ def _estimate_at(time_s: float) -> Estimate:
     )
 
 
-def test_streams_over_udp_parse_with_consecutive_sequence_numbers() -> None:
+def _publish_and_receive(
+    rounds: int, parser: Any, tick_every: int = 0, **settings: Any
+) -> list[Any]:
+    """``rounds`` samples published 20 ms apart by an endpoint with a udpout output to a real
+    socket here (and a ``tick`` every ``tick_every`` rounds), and what ``parser`` reads."""
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     receiver.bind(("127.0.0.1", 0))
-    receiver.settimeout(2.0)
-    endpoint = make_endpoint(f"udpout:127.0.0.1:{receiver.getsockname()[1]}")
-    parser = mavlink2.MAVLink(None)
+    endpoint = make_endpoint(f"udpout:127.0.0.1:{receiver.getsockname()[1]}", **settings)
     received: list[Any] = []
     try:
-        for i in range(40):
+        for i in range(rounds):
             time_s = 1.0 + 0.02 * i
             endpoint.publish(make_sample(time_s), _estimate_at(time_s))
-            if i % 10 == 0:
+            if tick_every and i % tick_every == 0:
                 endpoint.tick()  # HEARTBEAT and SYS_STATUS: pymavlink objects, same sequence
-        receiver.setblocking(False)
+        receiver.setblocking(False)  # loopback: every datagram sent is already queued here
         while True:
             try:
                 data = receiver.recv(65536)
@@ -151,6 +153,11 @@ def test_streams_over_udp_parse_with_consecutive_sequence_numbers() -> None:
     finally:
         endpoint.close()
         receiver.close()
+    return received
+
+
+def test_streams_over_udp_parse_with_consecutive_sequence_numbers() -> None:
+    received = _publish_and_receive(40, mavlink2.MAVLink(None), tick_every=10)
     names = [m.get_type() for m in received]
     assert "BAD_DATA" not in names
     assert names.count("RAW_IMU") >= 30 and names.count("ATTITUDE_QUATERNION") >= 30
@@ -168,28 +175,9 @@ def test_a_signing_endpoint_sends_the_sample_streams_signed(tmp_path: Path) -> N
     key_file = tmp_path / "signing.key"
     key_file.write_text(passphrase + "\n")
     key_file.chmod(0o600)
-    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    receiver.bind(("127.0.0.1", 0))
-    endpoint = make_endpoint(
-        f"udpout:127.0.0.1:{receiver.getsockname()[1]}", signing_key_file=str(key_file)
-    )
     parser = mavlink2.MAVLink(None)
     parser.signing.secret_key = key_from_passphrase(passphrase)  # checks every signature
-    received: list[Any] = []
-    try:
-        for i in range(5):
-            time_s = 1.0 + 0.02 * i
-            endpoint.publish(make_sample(time_s), _estimate_at(time_s))
-        receiver.setblocking(False)
-        while True:
-            try:
-                data = receiver.recv(65536)
-            except BlockingIOError:
-                break
-            received += parser.parse_buffer(data) or []
-    finally:
-        endpoint.close()
-        receiver.close()
+    received = _publish_and_receive(5, parser, signing_key_file=str(key_file))
     samples = [m for m in received if m.get_type() in {"RAW_IMU", "ATTITUDE"}]
     assert len(samples) >= 8
     assert all(m.get_signed() for m in samples)
