@@ -173,7 +173,9 @@ def measure_pty(
         pty = PtyDevice("the CPU benchmark")
         command = bridge_command(pty.slave_name, udp_port, directory, None)
         if ablated:
-            command[1:3] = [str(ABLATION_SCRIPT)]  # in place of "-m bridge.cli"
+            if command[1:3] != ["-m", "bridge.cli"]:
+                raise RuntimeError(f"unexpected bridge command {command[:3]}: cannot ablate it")
+            command[1:3] = [str(ABLATION_SCRIPT)]
         with open(directory / "bridge.log", "wb") as log_file:
             bridge = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
         client = GoodClient(udp_port, None, round(1e6 / rate_hz) if every_sample else None)

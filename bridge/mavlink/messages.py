@@ -1,6 +1,8 @@
 """Building MAVLink messages (common.xml, MAVLink 2) from the bridge's records.
 
-Pure functions: records in, pymavlink message objects out; no sockets. Units follow common.xml:
+Pure functions: records in, pymavlink message objects out; no sockets. The streams sent with
+every sample also have a ``*_fields`` form (their values in wire order, ``bridge.mavlink.wire``),
+from which the object is made. Units follow common.xml:
 SCALED_IMU in mG, mrad/s and mgauss (int16, saturated); HIGHRES_IMU in SI floats with the field
 in gauss; temperatures in cdegC for the integer messages, where 0 means "not provided" (a real
 0 degC is sent as 1). Timestamps are bridge time: ``time_boot_ms``/``time_usec`` since bridge
@@ -21,6 +23,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge import quaternion as quat
+from bridge.mavlink import wire
 from bridge.records import STANDARD_GRAVITY_MPS2, Estimate, ImuSample
 
 INT16_MIN, INT16_MAX = -32768, 32767
@@ -134,7 +137,7 @@ def raw_imu_fields(sample: ImuSample) -> tuple[int, ...] | None:
 def raw_imu(sample: ImuSample) -> mavlink2.MAVLink_raw_imu_message | None:
     """RAW_IMU (``raw_imu_fields``), or None when the sample carries no raw record."""
     fields = raw_imu_fields(sample)
-    return None if fields is None else mavlink2.MAVLink_raw_imu_message(*fields)
+    return None if fields is None else wire.message(mavlink2.MAVLink_raw_imu_message, fields)
 
 
 def _vec3(values: np.ndarray | Sequence[float] | None) -> tuple[float, float, float]:
@@ -179,7 +182,7 @@ def scaled_imu_fields(sample: ImuSample, mag_ut: np.ndarray | None) -> tuple[int
 
 def scaled_imu(sample: ImuSample, mag_ut: np.ndarray | None) -> mavlink2.MAVLink_scaled_imu_message:
     """SCALED_IMU (``scaled_imu_fields``)."""
-    return mavlink2.MAVLink_scaled_imu_message(*scaled_imu_fields(sample, mag_ut))
+    return wire.message(mavlink2.MAVLink_scaled_imu_message, scaled_imu_fields(sample, mag_ut))
 
 
 def highres_imu_fields(
@@ -220,7 +223,8 @@ def highres_imu(
     sample: ImuSample, mag_ut: np.ndarray | None, mag_updated: bool
 ) -> mavlink2.MAVLink_highres_imu_message:
     """HIGHRES_IMU (``highres_imu_fields``)."""
-    return mavlink2.MAVLink_highres_imu_message(*highres_imu_fields(sample, mag_ut, mag_updated))
+    fields = highres_imu_fields(sample, mag_ut, mag_updated)
+    return wire.message(mavlink2.MAVLink_highres_imu_message, fields)
 
 
 def attitude_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...]:
@@ -230,7 +234,7 @@ def attitude_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...
 
 def attitude(time_s: float, estimate: Estimate) -> mavlink2.MAVLink_attitude_message:
     """ATTITUDE (``attitude_fields``)."""
-    return mavlink2.MAVLink_attitude_message(*attitude_fields(time_s, estimate))
+    return wire.message(mavlink2.MAVLink_attitude_message, attitude_fields(time_s, estimate))
 
 
 def attitude_quaternion_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...]:
@@ -256,7 +260,7 @@ def attitude_quaternion(
 ) -> mavlink2.MAVLink_attitude_quaternion_message:
     """ATTITUDE_QUATERNION (``attitude_quaternion_fields``)."""
     fields = attitude_quaternion_fields(time_s, estimate)
-    return mavlink2.MAVLink_attitude_quaternion_message(*fields[:8], list(fields[8:]))
+    return wire.message(mavlink2.MAVLink_attitude_quaternion_message, fields)
 
 
 def local_position_ned_fields(time_s: float, estimate: Estimate) -> tuple[float | int, ...]:
@@ -268,7 +272,8 @@ def local_position_ned(
     time_s: float, estimate: Estimate
 ) -> mavlink2.MAVLink_local_position_ned_message:
     """LOCAL_POSITION_NED (``local_position_ned_fields``)."""
-    return mavlink2.MAVLink_local_position_ned_message(*local_position_ned_fields(time_s, estimate))
+    fields = local_position_ned_fields(time_s, estimate)
+    return wire.message(mavlink2.MAVLink_local_position_ned_message, fields)
 
 
 def covariance_triangle(matrix: np.ndarray) -> list[float]:

@@ -24,7 +24,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as dialect
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.mavlink import messages, status_messages
+from bridge.mavlink import messages, status_messages, wire
 from bridge.records import Estimate, EstimatorFlags, ImuSample, LinkHealth
 
 
@@ -115,6 +115,11 @@ class WireForm:
     cls: Any
     fields: Fields
 
+    def build(self, state: Published, time_s: float, mag_updated: bool) -> Any:
+        """The row's message as a pymavlink object, made from the same field values."""
+        fields = self.fields(state, time_s, mag_updated)
+        return None if fields is None else wire.message(self.cls, fields)
+
 
 class Driver(enum.Enum):
     SAMPLE = "sample"
@@ -172,19 +177,9 @@ class MessageRow:
 # asserts say so to mypy without a call: publish runs them for every message).
 
 
-def _raw_imu(s: Published, t: float, mag_updated: bool) -> Any:
-    assert s.sample is not None
-    return messages.raw_imu(s.sample)
-
-
 def _raw_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...] | None:
     assert s.sample is not None
     return messages.raw_imu_fields(s.sample)
-
-
-def _scaled_imu(s: Published, t: float, mag_updated: bool) -> Any:
-    assert s.sample is not None
-    return messages.scaled_imu(s.sample, s.mag_ut)
 
 
 def _scaled_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
@@ -192,19 +187,9 @@ def _scaled_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, 
     return messages.scaled_imu_fields(s.sample, s.mag_ut)
 
 
-def _highres_imu(s: Published, t: float, mag_updated: bool) -> Any:
-    assert s.sample is not None
-    return messages.highres_imu(s.sample, s.mag_ut, mag_updated)
-
-
 def _highres_imu_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
     assert s.sample is not None
     return messages.highres_imu_fields(s.sample, s.mag_ut, mag_updated)
-
-
-def _attitude(s: Published, t: float, mag_updated: bool) -> Any:
-    assert s.estimate is not None
-    return messages.attitude(t, s.estimate)
 
 
 def _attitude_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
@@ -212,19 +197,9 @@ def _attitude_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ..
     return messages.attitude_fields(t, s.estimate)
 
 
-def _attitude_quaternion(s: Published, t: float, mag_updated: bool) -> Any:
-    assert s.estimate is not None
-    return messages.attitude_quaternion(t, s.estimate)
-
-
 def _attitude_quaternion_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
     assert s.estimate is not None
     return messages.attitude_quaternion_fields(t, s.estimate)
-
-
-def _local_position_ned(s: Published, t: float, mag_updated: bool) -> Any:
-    assert s.estimate is not None
-    return messages.local_position_ned(t, s.estimate)
 
 
 def _local_position_ned_fields(s: Published, t: float, mag_updated: bool) -> tuple[Any, ...]:
@@ -290,57 +265,41 @@ POSITION = mavlink2.MAV_DATA_STREAM_POSITION
 EXTRA1 = mavlink2.MAV_DATA_STREAM_EXTRA1
 TEMPORARILY = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
 
+
+def _wire_row(
+    cls: Any, fields: Fields, rate_field: str, stream_group: int, mag_flagged: bool = False
+) -> MessageRow:
+    """A sample-driven row sent from its field values, its object made from the same values."""
+    form = WireForm(cls, fields)
+    return MessageRow(
+        cls.id, SAMPLE, form.build, rate_field, stream_group, mag_flagged=mag_flagged, wire=form
+    )
+
+
 M = mavlink2
 ROWS: tuple[MessageRow, ...] = (
     # Sample-driven, in sending order. RAW_IMU fails without a raw record (replays of SI data).
-    MessageRow(
-        M.MAVLINK_MSG_ID_RAW_IMU,
-        SAMPLE,
-        _raw_imu,
-        "imu_rate_hz",
-        RAW_SENSORS,
-        wire=WireForm(M.MAVLink_raw_imu_message, _raw_imu_fields),
-    ),
-    MessageRow(
-        M.MAVLINK_MSG_ID_SCALED_IMU,
-        SAMPLE,
-        _scaled_imu,
-        "imu_rate_hz",
-        RAW_SENSORS,
-        wire=WireForm(M.MAVLink_scaled_imu_message, _scaled_imu_fields),
-    ),
-    MessageRow(
-        M.MAVLINK_MSG_ID_HIGHRES_IMU,
-        SAMPLE,
-        _highres_imu,
+    _wire_row(M.MAVLink_raw_imu_message, _raw_imu_fields, "imu_rate_hz", RAW_SENSORS),
+    _wire_row(M.MAVLink_scaled_imu_message, _scaled_imu_fields, "imu_rate_hz", RAW_SENSORS),
+    _wire_row(
+        M.MAVLink_highres_imu_message,
+        _highres_imu_fields,
         "imu_rate_hz",
         RAW_SENSORS,
         mag_flagged=True,
-        wire=WireForm(M.MAVLink_highres_imu_message, _highres_imu_fields),
     ),
-    MessageRow(
-        M.MAVLINK_MSG_ID_ATTITUDE,
-        SAMPLE,
-        _attitude,
+    _wire_row(M.MAVLink_attitude_message, _attitude_fields, "attitude_rate_hz", EXTRA1),
+    _wire_row(
+        M.MAVLink_attitude_quaternion_message,
+        _attitude_quaternion_fields,
         "attitude_rate_hz",
         EXTRA1,
-        wire=WireForm(M.MAVLink_attitude_message, _attitude_fields),
     ),
-    MessageRow(
-        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-        SAMPLE,
-        _attitude_quaternion,
-        "attitude_rate_hz",
-        EXTRA1,
-        wire=WireForm(M.MAVLink_attitude_quaternion_message, _attitude_quaternion_fields),
-    ),
-    MessageRow(
-        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-        SAMPLE,
-        _local_position_ned,
+    _wire_row(
+        M.MAVLink_local_position_ned_message,
+        _local_position_ned_fields,
         "position_rate_hz",
         POSITION,
-        wire=WireForm(M.MAVLink_local_position_ned_message, _local_position_ned_fields),
     ),
     MessageRow(M.MAVLINK_MSG_ID_ODOMETRY, SAMPLE, _odometry, "position_rate_hz", POSITION),
     MessageRow(  # EST_FLAGS

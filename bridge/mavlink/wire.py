@@ -32,7 +32,31 @@ _CRC16 = struct.Struct("<H")
 def payload(cls: Any, fields: tuple[Any, ...]) -> bytes:
     """The payload of a message of pymavlink class ``cls`` with ``fields`` in its wire order
     (``cls.ordered_fieldnames``, arrays flattened), as pymavlink packs it."""
-    return bytes(cls.unpacker.pack(*fields))
+    packed: bytes = cls.unpacker.pack(*fields)
+    return packed
+
+
+def message(cls: Any, fields: tuple[Any, ...]) -> Any:
+    """The pymavlink message of ``fields`` (as ``payload`` takes them), for what needs the
+    object: a signing connection, a REQUEST_MESSAGE answer. Arrays are regrouped by
+    ``cls.array_lengths``; a char array is one value already."""
+    layout = [
+        (name, 0 if cls.fieldtypes[cls.fieldnames.index(name)] == "char" else length)
+        for name, length in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
+    ]
+    count = sum(length or 1 for _, length in layout)
+    if count != len(fields):
+        raise ValueError(f"{cls.msgname} takes {count} values in wire order, got {len(fields)}")
+    values: dict[str, Any] = {}
+    i = 0
+    for name, length in layout:
+        if length:
+            values[name] = list(fields[i : i + length])
+            i += length
+        else:
+            values[name] = fields[i]
+            i += 1
+    return cls(**values)
 
 
 def frame(mav: Any, cls: Any, packed: bytes) -> bytes:

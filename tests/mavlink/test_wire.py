@@ -193,3 +193,25 @@ def test_without_fastcrc_the_crc_is_pymavlinks_own(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(mavcrc, "mcrf4xx", None)  # as pymavlink is without fastcrc
     monkeypatch.setattr(mavcrc, "x25crc", mavcrc.x25crc_slow)
     assert wire.frame(_pymavlink(3, 1, 1), cls, wire.payload(cls, fields)) == expected
+
+
+def test_message_regroups_arrays_and_wire_order_as_pymavlink_packs_them() -> None:
+    # ODOMETRY: two arrays of 21, one of 4, and frame ids that move to the end on the wire;
+    # NAMED_VALUE_INT: a char array, one value.
+    odometry = mavlink2.MAVLink_odometry_message
+    covariances = [float(i) for i in range(42)]
+    fields = (7, 1.0, 2.0, 3.0, 0.5, 0.5, 0.5, 0.5, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
+    fields = (*fields, *covariances, 1, 12, 3, 0, 0)
+    msg = wire.message(odometry, fields)
+    assert (msg.frame_id, msg.child_frame_id, msg.q) == (1, 12, [0.5, 0.5, 0.5, 0.5])
+    assert msg.velocity_covariance[0] == 21.0
+    assert msg.pack(_pymavlink(9, 1, 1)) == wire.frame(
+        _pymavlink(9, 1, 1), odometry, wire.payload(odometry, fields)
+    )
+    named = mavlink2.MAVLink_named_value_int_message
+    msg = wire.message(named, (1234, -5, b"EST_FLAGS"))
+    assert msg.pack(_pymavlink(1, 1, 1)) == wire.frame(
+        _pymavlink(1, 1, 1), named, wire.payload(named, (1234, -5, b"EST_FLAGS"))
+    )
+    with pytest.raises(ValueError, match="takes 3 values"):
+        wire.message(named, (1234, -5))
