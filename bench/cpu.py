@@ -41,7 +41,10 @@ in twenty goes out in a RAW_IMU (50 Hz), and its latency is measured. This proce
 frames, so a receive may wait for the frames due in the same turn: the latency is an upper bound.
 Each figure is printed beside its target with ``met`` or ``MISSED``; under each pty run, how
 often the bridge was woken (its voluntary context switches a second), the figure a change
-to the loop moves first. The machine's other load
+to the loop moves first. A read that waits for the due frame's bytes (``bridge.loop_timing``,
+at 200 Hz on Linux) is also woken by the kernel for each frame before that one, without
+returning to the bridge: those count too, so at 200 Hz the figure is about 200 while the
+bridge's loop turns about 60 times a second. The machine's other load
 counts against the bridge: repeat on a quiet machine and take the best.
 """
 
@@ -339,7 +342,7 @@ def format_report(
             measured and p99 <= LATENCY_P99_TARGET_S if judged else None,
         )
         row("  frames written / carried by a RAW_IMU", f"{m.frames}/{m.matched}", "", None)
-        row("  wake-ups of the bridge a second", f"{m.wakeups_per_s:.0f}", "", None)
+        row("  context switches of the bridge a second", f"{m.wakeups_per_s:.0f}", "", None)
     if sim is not None:
         row(
             f"imu-bridge run --sim at {sim.rate_hz:g} Hz: CPU",
@@ -357,7 +360,7 @@ def format_report(
         p50 = percentile(f.latencies_s, 0.50)
         p99 = percentile(f.latencies_s, 0.99)
         row("  latency byte -> datagram p50 / p99", f"{p50 * 1e3:.3f}/{p99 * 1e3:.3f} ms", "", None)
-        row("  wake-ups a second", f"{f.wakeups_per_s:.0f}", "", None)
+        row("  context switches a second", f"{f.wakeups_per_s:.0f}", "", None)
     lines.append("")
     lines.append(
         "CPU: process CPU time / wall time of the window, % of one core "

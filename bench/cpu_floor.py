@@ -3,9 +3,11 @@ its work.
 
 A child process (this file run with ``--child``) opens the pty's slave side as the bridge does
 (raw, non-blocking) and waits as the bridge's loop waits at the default stream rates
-(``bridge.loop_timing``): it sleeps until ``HOLD_LEAD_S`` before the next frame a 50 Hz stream
-carries is due, reads what waits, then waits on the port for that frame, reads it and sends it
-back in one datagram (the bridge sends a sample's messages in one datagram). It decodes
+(``bridge.loop_timing``): where the frames up to the next one a 50 Hz stream carries fit in
+``MAX_WAIT_BYTES`` (on Linux), it waits on the port for exactly those bytes (termios ``VMIN``)
+and reads them; otherwise it sleeps until ``HOLD_LEAD_S`` before that frame is due, reads what
+waits, then waits on the port for the frame and reads it. The due frame goes back in one
+datagram (the bridge sends a sample's messages in one datagram). It decodes
 nothing, estimates nothing and builds no MAVLink. Its CPU share, its wake-ups and the latency
 from the due frame's last byte to that datagram's receive here are what any program with the
 bridge's wake-ups pays on this machine: the bridge's figures beyond these are its own work.
@@ -20,17 +22,21 @@ import select
 import socket
 import subprocess
 import sys
+import termios
 import time
 import tty
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+# Run as a script (the child), the repository root comes next, so the child waits as this
+# checkout's bridge does, whatever copy of the package is installed.
+sys.path.insert(1, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from soak import free_udp_port, proc_cpu_s, proc_status_number, write_all
 
-from bridge.loop_timing import HOLD_LEAD_S
-from bridge.protocol.binary import encode_sample
+from bridge.loop_timing import HOLD_LEAD_S, MAX_WAIT_BYTES
+from bridge.protocol.binary import SAMPLE_WIRE_LEN, encode_sample
 from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
 from bridge.sim.pty_device import PtyDevice
 
@@ -39,6 +45,8 @@ STREAM_RATE_HZ = 50.0
 WARMUP_S = 1.0
 WRITE_TICK_S = 0.001
 """Frames due are written at most every millisecond, as in ``bench/cpu.py``."""
+WAITS_FOR_BYTES = sys.platform.startswith("linux")
+"""Where the bridge's reads wait for a number of bytes (``bridge.sources.serial_port``)."""
 READY_TIMEOUT_S = 10.0
 READY = b"ready"
 SWITCHES = "voluntary_ctxt_switches"
@@ -83,20 +91,32 @@ def run_child(slave: str, udp_port: int, rate_hz: float) -> None:
     anchor_s = math.inf
     """When frame 0 would have arrived: the earliest of (arrival - index x period), since a
     frame is read no earlier than it arrives (the bridge's time base does the same)."""
+    vmin = 1
     while True:
         next_due = (frames // per_due + 1) * per_due
         hold_s = anchor_s + (next_due - 1) * period_s - HOLD_LEAD_S - time.monotonic()
-        if math.isfinite(hold_s) and hold_s > 0.0:
+        wait_bytes = (next_due - frames) * SAMPLE_WIRE_LEN - len(partial)
+        minimum = wait_bytes if WAITS_FOR_BYTES and 1 < wait_bytes <= MAX_WAIT_BYTES else 1
+        if minimum != vmin:
+            attrs = termios.tcgetattr(fd)
+            attrs[6][termios.VMIN], attrs[6][termios.VTIME] = minimum, 0
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+            vmin = minimum
+        if minimum == 1 and math.isfinite(hold_s) and hold_s > 0.0:
             time.sleep(hold_s)
         else:
             select.select([fd], [], [], 0.05)
+        data = b""
         try:
-            data = os.read(fd, 4096)
+            while len(data) < minimum or not data:
+                chunk = os.read(fd, 4096)
+                if not chunk:
+                    return  # the master closed: the run is over
+                data += chunk
         except BlockingIOError:
-            continue
+            if not data:
+                continue
         except OSError:
-            return  # the master closed: the run is over
-        if not data:
             return
         now = time.monotonic()
         *complete, partial = (partial + data).split(b"\x00")

@@ -17,6 +17,12 @@ promises allow:
   wake-up of the sample that just went out; when it falls due while the loop waits for the
   frame a stream is due with, it waits for that frame (at most ``HOLD_LEAD_S`` late). At
   1 kHz with the default streams: two wake-ups per 20 ms, the hold's and the due frame's.
+- Where the device's bytes can be waited for by count (``MinimumReads``: a Linux tty) and the
+  frames up to the one a stream is due with fit in ``MAX_WAIT_BYTES``, the loop waits for
+  exactly those bytes instead of holding: one wake-up per stream period instead of two (the
+  hold's and the due frame's), the frames before the due one processed in the same wake-up.
+  At 200 Hz with the default streams that is four 32-byte SAMPLE frames; at 1 kHz twenty, too
+  many, so there the hold stays (the frames before the due one would otherwise delay it).
 - While the pipeline is ``idle`` (no sample for its link timeout: the device silent or
   unplugged), a read waits up to ``idle_read_timeout_s`` instead of ``read_timeout_s``, and
   the fixed work runs that seldom: about 20 wake-ups a second instead of 100 at the defaults.
@@ -33,6 +39,15 @@ HOLD_LEAD_S = 0.0003
 """The read waits on the device again this long (s) before a stream falls due. A sample is
 stamped no later than it arrives, so this only covers a sleep's overrun; a longer lead wakes
 the loop once more for the frame before the due one (at 1 kHz, 1 ms cost 1.5 % of a core)."""
+MAX_WAIT_BYTES = 255
+"""The most bytes a read can wait for (termios ``VMIN`` is one byte)."""
+DUE_FRAME_MARGIN = 0.05
+"""``frames_to_due`` counts a sample stamped within this share of a period before the due time
+as the due one: one frame early (one more wake-up) rather than one late (a period's delay),
+should a stamp come out a little later than the last sample's time plus whole periods."""
+SHARED_WAKE_S = 0.005
+"""While the loop waits for the due frame's bytes, a service or clock-driven stream falling due
+up to this long (s) before that frame waits for it and runs in its wake-up."""
 SERVICE_INTERVAL_S = 0.02
 """Longest time (s) between the loop's services: 50 Hz, so a command is answered within 20 ms;
 a clock-driven stream's due time wakes the loop itself, so its rate does not depend on this."""
@@ -59,6 +74,10 @@ class LoopTiming:
         self._clock_due_s = math.inf
         self.holds = 0
         """Turns that left the bytes waiting (for the benchmarks and tests)."""
+        self.read_minimum = 1
+        """Bytes the read ``before_read`` prepared should wait for (1: any)."""
+        self.byte_waits = 0
+        """Turns that waited for the due frame's bytes instead of holding."""
 
     def before_read(
         self,
@@ -66,14 +85,27 @@ class LoopTiming:
         quiet_until_s: float,
         clock_quiet_until_s: float = math.inf,
         idle: bool = False,
+        bytes_to_due: int = 0,
     ) -> float:
-        """Sleep through a hold if one is due now; how long the read may then wait (s).
-        ``quiet_until_s``: the samples' (no sample-driven stream due for a sample stamped
-        before it); ``clock_quiet_until_s``: when the next clock-driven stream falls due;
-        ``idle``: no sample is coming (the longer idle wait applies)."""
+        """Sleep through a hold if one is due now; how long the read may then wait (s), for
+        ``read_minimum`` bytes. ``quiet_until_s``: the samples' (no sample-driven stream due
+        for a sample stamped before it); ``clock_quiet_until_s``: when the next clock-driven
+        stream falls due; ``idle``: no sample is coming (the longer idle wait applies);
+        ``bytes_to_due``: the bytes up to the end of the frame a stream is due with, where the
+        read can wait for them (0: it cannot, or they are not known)."""
         self._clock_due_s = clock_quiet_until_s
+        self.read_minimum = 1
         next_service_s = min(self.next_service_s, clock_quiet_until_s)
         hold_s = self._hold_s(now_s, min(quiet_until_s - HOLD_LEAD_S, next_service_s))
+        if hold_s > 0.0 and not idle and 1 < bytes_to_due <= MAX_WAIT_BYTES:
+            # Wait for the due frame's bytes instead. A service or clock-driven stream falling
+            # due shortly before it or after shares its wake-up (no later than a read timeout
+            # after its time, should the frame be late).
+            self.byte_waits += 1
+            self.read_minimum = bytes_to_due
+            if next_service_s >= quiet_until_s - SHARED_WAKE_S:
+                next_service_s = max(next_service_s, quiet_until_s + self.read_timeout_s)
+            return max(0.0, next_service_s - now_s)
         if hold_s > 0.0:
             self.holds += 1
             self._sleep(hold_s)
@@ -116,3 +148,12 @@ class LoopTiming:
             self.next_service_s = now_s + interval_s
             return True
         return False
+
+
+def frames_to_due(quiet_until_s: float, last_sample_s: float, period_s: float) -> int:
+    """How many more samples, ``period_s`` apart after the one stamped ``last_sample_s``, until
+    the first one a stream is due with (stamped at or after ``quiet_until_s``); 0 when that is
+    not known (no stream due, or every sample due)."""
+    if not (period_s > 0.0 and math.isfinite(quiet_until_s) and math.isfinite(last_sample_s)):
+        return 0
+    return max(1, math.ceil((quiet_until_s - last_sample_s) / period_s - DUE_FRAME_MARGIN))

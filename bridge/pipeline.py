@@ -12,7 +12,6 @@ import logging
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,10 +23,11 @@ from bridge.device_text import DeviceTextLimiter, TextOut
 from bridge.estimate_guard import guarded_update
 from bridge.fusion.interface import Estimator, create_estimator
 from bridge.link_diagnosis import InputWatch, describe
-from bridge.loop_timing import LoopTiming
+from bridge.loop_timing import LoopTiming, frames_to_due
 from bridge.mavlink.endpoint import MavlinkEndpoint
 from bridge.pipeline_control import ControlPlane
-from bridge.protocol.binary import encode_command
+from bridge.pipeline_stats import PipelineStats
+from bridge.protocol.binary import SAMPLE_WIRE_LEN, encode_command
 from bridge.protocol.decoder import FrameDecoder
 from bridge.records import (
     DeviceInfo,
@@ -41,7 +41,7 @@ from bridge.records import (
 )
 from bridge.settings import DEFAULT_PIPELINE_SETTINGS, PipelineSettings
 from bridge.settings_store import SettingsStore
-from bridge.sources.base import ByteSource
+from bridge.sources.base import ByteSource, MinimumReads
 from bridge.timebase import Timebase
 from bridge.units import UnitConverter
 
@@ -60,24 +60,6 @@ REPEAT_WARNING_S = 30.0
 """A fault that lasts (invalid samples, a non-finite estimate) is warned of at most this often."""
 SNAPSHOT_MAX_AGE_S = 0.1
 """``last_estimate`` is at most this old (s of sample time) even when no message needs one."""
-
-
-@dataclass
-class PipelineStats:
-    samples: int = 0
-    samples_before_info: int = 0
-    mag_samples: int = 0
-    disconnects: int = 0
-    resets: int = 0
-    device_texts: int = 0
-    silences: int = 0
-    """The device went silent while connected (no sample for ``link_timeout_s``)."""
-    samples_invalid: int = 0
-    """Samples not used because calibration left them non-finite."""
-    estimate_resets: int = 0
-    """Estimator resets because its output became non-finite."""
-    started_s: float = 0.0
-    last_sample_s: float = -math.inf
 
 
 def _all_finite(values: np.ndarray) -> bool:
@@ -152,6 +134,10 @@ class Pipeline:
         self._recording = (False, True)
         s = settings
         self.timing = LoopTiming(s.read_hold_max_s, s.read_timeout_s, s.idle_read_timeout_s)
+        self._minimum_reads = (
+            source if isinstance(source, MinimumReads) and source.read_minimum_supported else None
+        )
+        """The source, when its reads can wait for a number of bytes (a Linux tty)."""
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -192,12 +178,25 @@ class Pipeline:
             now, quiet_s = self.clock(), endpoint.quiet_until_s()
         idle = not self.receiving(now)
         clock_quiet_s = endpoint.quiet_until_s(sample_driven=False)
-        data = self.source.read(self.timing.before_read(now, quiet_s, clock_quiet_s, idle))
+        waits = self._minimum_reads
+        due_bytes = self._bytes_to_due(quiet_s) if waits is not None else 0
+        timeout_s = self.timing.before_read(now, quiet_s, clock_quiet_s, idle, due_bytes)
+        if waits is not None:
+            waits.set_read_minimum(self.timing.read_minimum)
+        data = self.source.read(timeout_s)
         now = self.clock()
         if data:
             self.process(data, now)
         if self.timing.service_due(now, bool(data), idle):
             self._service(now)
+
+    def _bytes_to_due(self, quiet_s: float) -> int:
+        """The bytes until the end of the binary SAMPLE frame a stream is due with (0 if not
+        binary or not known), for a read that waits for them (``bridge.loop_timing``)."""
+        if self.decoder.stats.format != "binary" or self.stats.samples == 0:
+            return 0
+        frames = frames_to_due(quiet_s, self._snapshot_time_s, self.timebase.nominal_dt_s)
+        return frames * SAMPLE_WIRE_LEN - self.decoder.pending_bytes if frames else 0
 
     def _service(self, now: float) -> None:
         """The loop's fixed work: link events, MAVLink requests, INFO requests, device texts,

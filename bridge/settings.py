@@ -79,8 +79,9 @@ class PipelineSettings:
     read_hold_max_s: float = setting(0.02, unit="s", minimum=0.0, maximum=0.05)
     """Longest the loop leaves the device's bytes waiting while no MAVLink stream is due for
     the samples they carry, so that one turn handles several frames (0: handle every frame as
-    it arrives). A stream due soon, or a ground station asking for every sample, ends the
-    wait early: the sample a message carries is still read at once. 20 ms spans the default
+    it arrives, and no read waits for the due frame's bytes either: ``bridge.loop_timing``). A
+    stream due soon, or a ground station asking for every sample, ends the wait early: the
+    sample a message carries is still read at once. 20 ms spans the default
     50 Hz streams' gap in one wait; at 1 kHz that leaves about 640 bytes of binary frames (1.3
     KB of text lines) waiting, well inside the 4 KB the kernel's tty layer holds for a reader."""
 

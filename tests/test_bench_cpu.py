@@ -41,7 +41,7 @@ def test_pty_measurement_carries_every_frame_and_is_judged() -> None:
     assert len(judged) == 3, "only the run at the default rates is judged"
     assert all(line.rstrip().endswith(("met", "MISSED")) for line in judged)
     assert f"{written}/{written}" in report
-    assert report.count("wake-ups of the bridge a second") == 2
+    assert report.count("context switches of the bridge a second") == 2
 
 
 def test_floor_sends_back_every_due_frame_and_is_not_judged() -> None:

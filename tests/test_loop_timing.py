@@ -10,15 +10,26 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
+import pytest
 from bridge_harness import Listener, RunningBridge
 
 from bridge.clock import BridgeClock
-from bridge.loop_timing import HOLD_LEAD_S, SERVICE_INTERVAL_S, LoopTiming
+from bridge.loop_timing import (
+    DUE_FRAME_MARGIN,
+    HOLD_LEAD_S,
+    MAX_WAIT_BYTES,
+    SERVICE_INTERVAL_S,
+    SHARED_WAKE_S,
+    LoopTiming,
+    frames_to_due,
+)
 from bridge.mavlink.endpoint import EndpointSettings
 from bridge.pipeline import Pipeline
+from bridge.protocol.binary import SAMPLE_WIRE_LEN
 from bridge.settings import PipelineSettings
 from bridge.source_factory import SourceSettings, open_source
 from bridge.sources.serial_port import SerialSettings, SerialSource
@@ -77,10 +88,13 @@ def test_service_runs_when_due_or_after_an_empty_read() -> None:
     assert loop.service_due(1.001, got_data=False)
 
 
-def run_loop(seconds: float, rate_hz: float, stream_hz: float) -> tuple[int, int]:
-    """The loop's timing against a device sending a frame every 1 / ``rate_hz`` s, with one
-    sample-driven stream at ``stream_hz`` (due on the first sample stamped at or after its
-    time): (services, wake-ups), a wake-up being a hold's sleep or a read that had to wait."""
+def run_loop(
+    seconds: float, rate_hz: float, stream_hz: float, byte_waits: bool = False
+) -> tuple[int, int]:
+    """The loop's timing against a device sending a 32-byte SAMPLE frame every 1 / ``rate_hz``
+    s, with one sample-driven stream at ``stream_hz`` (due on the first sample stamped at or
+    after its time), its reads waiting for the due frame's bytes if ``byte_waits``:
+    (services, wake-ups), a wake-up being a hold's sleep or a read that had to wait."""
     now = 0.0
     slept: list[float] = []
     loop = LoopTiming(0.02, read_timeout_s=0.01, sleep=slept.append)
@@ -89,12 +103,17 @@ def run_loop(seconds: float, rate_hz: float, stream_hz: float) -> tuple[int, int
     while now < seconds:
         if loop.serve_before_hold(now, quiet):
             services += 1
-        wait_s = loop.before_read(now, quiet)
+        last_s = (next_frame - 1) * period_s if next_frame else -math.inf
+        due_bytes = frames_to_due(quiet, last_s, period_s) * SAMPLE_WIRE_LEN if byte_waits else 0
+        wait_s = loop.before_read(now, quiet, bytes_to_due=due_bytes)
         now += sum(slept)
         slept.clear()
+        # The frame whose arrival ends the read's wait: the next, or the one completing the
+        # bytes it waits for.
+        ends_wait = next_frame + loop.read_minimum // SAMPLE_WIRE_LEN - (loop.read_minimum > 1)
         if next_frame * period_s > now and wait_s > 0.0:
             waits += 1
-            now = min(next_frame * period_s, now + wait_s)
+            now = min(ends_wait * period_s, now + wait_s)
         got = False
         while next_frame * period_s <= now:
             got = True
@@ -117,10 +136,67 @@ def test_the_service_shares_the_wake_ups_of_the_samples_that_go_out() -> None:
     assert 99 <= wakeups <= 103
 
 
-def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: Path) -> None:
+def test_waiting_for_the_due_frames_bytes_halves_the_wake_ups_at_200_hz() -> None:
+    # Four frames (128 bytes) to each due one: one wake-up per 20 ms, the service in it.
+    services, wakeups = run_loop(1.0, 200.0, 50.0, byte_waits=True)
+    assert 49 <= services <= 52
+    assert 49 <= wakeups <= 52
+    # Twenty frames (640 bytes) at 1 kHz are more than a read can wait for: holds as before.
+    assert run_loop(1.0, 1000.0, 50.0, byte_waits=True) == run_loop(1.0, 1000.0, 50.0)
+
+
+def test_a_read_waits_for_the_due_frames_bytes_instead_of_holding() -> None:
+    loop, slept = timing(max_hold_s=0.02)
+    loop.next_service_s = 1.02
+    timeout_s = loop.before_read(1.0, quiet_until_s=1.018, bytes_to_due=128)
+    assert slept == [] and loop.read_minimum == 128 and loop.byte_waits == 1
+    # The service (due 2 ms after the frame) shares its wake-up; should the frame be late,
+    # the wait ends a read timeout after its time.
+    assert math.isclose(timeout_s, 0.018 + 0.01)
+    # A service due well before the frame ends the wait at its time.
+    loop.next_service_s = 1.005
+    assert math.isclose(loop.before_read(1.0, 1.018, bytes_to_due=128), 0.005)
+    # One falling due just before the frame (within SHARED_WAKE_S) waits for it.
+    loop.next_service_s = 1.018 - SHARED_WAKE_S / 2
+    assert math.isclose(loop.before_read(1.0, 1.018, bytes_to_due=128), 0.028)
+
+
+def test_no_byte_wait_where_a_hold_would_not_be_or_the_bytes_are_too_many() -> None:
+    loop, slept = timing(max_hold_s=0.02)
+    loop.next_service_s = 1.02
+    loop.before_read(1.0, quiet_until_s=1.018, bytes_to_due=MAX_WAIT_BYTES + 1)
+    assert loop.read_minimum == 1 and len(slept) == 1  # a hold, as without byte waits
+    loop.before_read(1.0, quiet_until_s=1.018, idle=True, bytes_to_due=128)
+    assert loop.read_minimum == 1
+    loop.before_read(1.0, quiet_until_s=1.0001, bytes_to_due=32)  # due now: plain read
+    assert loop.read_minimum == 1
+    off, _ = timing(max_hold_s=0.0)  # holds off: every frame as it comes
+    off.next_service_s = 1.02
+    off.before_read(1.0, quiet_until_s=1.018, bytes_to_due=128)
+    assert off.read_minimum == 1 and off.byte_waits == 0 and loop.byte_waits == 0
+
+
+def test_frames_to_due_counts_to_the_first_sample_at_or_after_the_due_time() -> None:
+    assert frames_to_due(1.020, 1.000, 0.005) == 4
+    assert frames_to_due(1.0197, 1.000, 0.005) == 4  # stamped 0.3 ms after the due time
+    assert frames_to_due(1.0153, 1.000, 0.005) == 4  # the fourth is the first at or after
+    # Within DUE_FRAME_MARGIN of a period past a stamp, that stamp counts: one early, never
+    # one late.
+    assert frames_to_due(1.015 + 0.005 * DUE_FRAME_MARGIN / 2, 1.000, 0.005) == 3
+    assert frames_to_due(1.0001, 1.000, 0.005) == 1
+    assert frames_to_due(0.9, 1.000, 0.005) == 1  # overdue: the next one
+    for quiet in (math.inf, -math.inf, math.nan):
+        assert frames_to_due(quiet, 1.0, 0.005) == 0
+    assert frames_to_due(1.02, -math.inf, 0.005) == 0
+    assert frames_to_due(1.02, 1.0, 0.0) == 0
+
+
+def _run_on_the_simulated_device(tmp_path: Path, rate_hz: float) -> tuple[Pipeline, list[int]]:
+    """The pipeline on the simulated device at ``rate_hz`` over a real pty until 100 ATTITUDE
+    have reached a real pymavlink listener: the pipeline and their time_boot_ms."""
     clock = BridgeClock()
     opened = open_source(
-        SourceSettings(sim="python", sim_rate_hz=1000.0, sim_link_path=str(tmp_path / "imu")),
+        SourceSettings(sim="python", sim_rate_hz=rate_hz, sim_link_path=str(tmp_path / "imu")),
         clock,
     )
     listener = Listener()
@@ -135,11 +211,26 @@ def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: P
         finally:
             bridge.stop()
             listener.close()
-    assert pipeline.timing.holds > 0
     assert pipeline.decoder.stats.frames_corrupt == 0
     assert pipeline.decoder.stats.samples_lost == 0
+    return pipeline, [msg.time_boot_ms for msg in got.of("ATTITUDE")]
+
+
+def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: Path) -> None:
+    pipeline, stamps = _run_on_the_simulated_device(tmp_path, 1000.0)
+    assert pipeline.timing.holds > 0
+    assert pipeline.timing.byte_waits == 0  # twenty frames to each due one: too many bytes
     # ATTITUDE (50 Hz) still carries a sample every 20 ms of sample time, none skipped.
-    stamps = [msg.time_boot_ms for msg in got.of("ATTITUDE")]
+    steps = [b - a for a, b in itertools.pairwise(stamps)]
+    assert all(18 <= step <= 22 for step in steps[5:]), steps
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VMIN in select is Linux's")
+def test_at_200_hz_reads_wait_for_the_due_frame_and_every_sample_is_processed(
+    tmp_path: Path,
+) -> None:
+    pipeline, stamps = _run_on_the_simulated_device(tmp_path, 200.0)
+    assert pipeline.timing.byte_waits > 0
     steps = [b - a for a, b in itertools.pairwise(stamps)]
     assert all(18 <= step <= 22 for step in steps[5:]), steps
 

@@ -113,3 +113,19 @@ class ByteSource(Protocol):
     def drain_events(self) -> list[SourceEvent]:
         """Link transitions since the last call, oldest first."""
         ...
+
+
+@runtime_checkable
+class MinimumReads(Protocol):
+    """A source whose reads can wait until a number of bytes has arrived (a tty on Linux:
+    ``bridge.sources.serial_port``); the loop uses it to wake once per stream period
+    (``bridge.loop_timing``)."""
+
+    @property
+    def read_minimum_supported(self) -> bool:
+        """Whether ``set_read_minimum`` has any effect here."""
+        ...
+
+    def set_read_minimum(self, nbytes: int) -> None:
+        """From the next read on, wait until ``nbytes`` are waiting (1: any)."""
+        ...

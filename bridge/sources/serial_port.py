@@ -17,6 +17,14 @@ also discards whatever the device sent before (pyserial flushes the input buffer
 
 The port is opened with ``exclusive=True`` on POSIX (an advisory ``flock``), so two bridges, or a
 bridge and another program that also locks, cannot interleave reads on one device.
+
+Reads that wait for several bytes (``set_read_minimum``): on Linux a tty's ``select`` reports it
+readable only once ``VMIN`` bytes are waiting when ``VTIME`` is 0 (the n_tty line discipline's
+``input_available_p``; USB serial converters and ptys alike), so the loop can sleep through the
+frames before the one a stream is due with and wake once, when that one has arrived, instead of
+once for the frames before and once for it. The bytes that arrive meanwhile wake only the
+kernel. Elsewhere (macOS, the BSDs, Windows) ``select`` does not count ``VMIN``, so the minimum
+is not offered there.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import logging
 import os
 import select
 import stat
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -41,6 +50,11 @@ log = logging.getLogger(__name__)
 _READ_CHUNK_BYTES = 65536
 """Bytes asked of one ``os.read``; at 500000 baud the device sends at most ~50 kB/s, so one
 read nearly always empties the kernel's buffer (a full chunk is followed by another read)."""
+
+MAX_READ_MINIMUM = 255
+"""The most bytes a read can wait for: termios ``VMIN`` is one byte."""
+_READ_MINIMUM_WORKS = sys.platform.startswith("linux")
+"""Where ``select`` honours ``VMIN`` (see the module docstring)."""
 
 _PERMISSION_ERRNOS = frozenset({errno.EACCES, errno.EPERM})
 _BUSY_ERRNOS = frozenset({errno.EBUSY, errno.EAGAIN, errno.EWOULDBLOCK})
@@ -202,6 +216,10 @@ class SerialSource:
         self._next_attempt_s = 0.0
         self._last_retry_error = ""
         self._read_timeout_s: float | None = 0.0
+        self._read_minimum = 1
+        self._vmin: tuple[serial.Serial, int] | None = None
+        """The port and the ``VMIN`` last set on it (None: pyserial's own, which waits for 1)."""
+        self._read_minimum_works = _READ_MINIMUM_WORKS
         self.bytes_read = 0
         self.bytes_written = 0
         self.write_bytes_dropped = 0
@@ -224,6 +242,17 @@ class SerialSource:
     @property
     def finished(self) -> bool:
         return False
+
+    @property
+    def read_minimum_supported(self) -> bool:
+        """Whether ``set_read_minimum`` makes reads wait for the bytes (Linux ttys)."""
+        return self._read_minimum_works
+
+    def set_read_minimum(self, nbytes: int) -> None:
+        """From the next read on, wait (up to the read's timeout) until ``nbytes`` (1 to
+        ``MAX_READ_MINIMUM``) are waiting, and return at least those when they came; 1 is a
+        plain read. Ignored where ``read_minimum_supported`` is False."""
+        self._read_minimum = max(1, min(int(nbytes), MAX_READ_MINIMUM))
 
     def open(self) -> None:
         """Open the port or raise ``SourceError``; no retry here, a wrong path is a user error."""
@@ -290,7 +319,13 @@ class SerialSource:
 
     def _read_port(self, port: serial.Serial, timeout_s: float) -> bytes:
         if os.name == "posix":
-            data = _drain_posix(port.fileno(), timeout_s)
+            minimum = self._read_minimum if self._read_minimum_works else 1
+            vmin = self._vmin
+            if (vmin is None and minimum > 1) or (
+                vmin is not None and (vmin[0] is not port or vmin[1] != minimum)
+            ):
+                minimum = self._apply_vmin(port, minimum)
+            data = _drain_posix(port.fileno(), timeout_s, minimum)
         else:
             if self._read_timeout_s != timeout_s:
                 port.timeout = timeout_s
@@ -300,6 +335,25 @@ class SerialSource:
                 data += port.read(port.in_waiting)
         self.bytes_read += len(data)
         return data
+
+    def _apply_vmin(self, port: serial.Serial, minimum: int) -> int:
+        """Set ``VMIN`` to ``minimum`` (``VTIME`` 0) on ``port``; the minimum in force (1, and
+        no more attempts, if the port refuses: not a tty)."""
+        import termios  # POSIX only; this runs only where the minimum works (Linux)
+
+        fd = port.fileno()
+        try:
+            attrs = termios.tcgetattr(fd)
+            attrs[6][termios.VMIN] = minimum
+            attrs[6][termios.VTIME] = 0
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        except (termios.error, OSError) as exc:
+            log.info("%s: reads wait for one byte at a time (%s)", self.description, exc)
+            self._read_minimum_works = False
+            self._vmin = None
+            return 1
+        self._vmin = (port, minimum)
+        return minimum
 
     def _lost(self, port: serial.Serial, why: str) -> None:
         with self._lock:
@@ -353,7 +407,7 @@ class SerialSource:
         self._next_attempt_s = self._clock() + self._backoff_s
 
 
-def _drain_posix(fd: int, timeout_s: float) -> bytes:
+def _drain_posix(fd: int, timeout_s: float, minimum: int = 1) -> bytes:
     """Wait up to ``timeout_s`` for the port, then take every byte waiting, without blocking.
 
     The port's descriptor is non-blocking (pyserial opens it ``O_NONBLOCK``), so reads go to
@@ -362,12 +416,15 @@ def _drain_posix(fd: int, timeout_s: float) -> bytes:
     the pipeline everything that arrived while it was busy in one piece, so a backlog costs
     one turn of its loop, not one per USB transfer. A descriptor that is ready but reads
     nothing is a vanished device (Linux reports a pulled USB converter or a closed pty master
-    that way): ``SerialException``, as pyserial raises it.
+    that way): ``SerialException``, as pyserial raises it. With ``VMIN`` set to ``minimum``, a
+    read can return fewer bytes than the ``select`` saw waiting (the tty hands them over in
+    pieces), so the reads go on until ``minimum`` bytes are in or none is left.
     """
     ready, _, _ = select.select([fd], [], [], timeout_s)
     if not ready:
         return b""
     chunks: list[bytes] = []
+    got = 0
     while True:
         try:
             chunk = os.read(fd, _READ_CHUNK_BYTES)
@@ -381,7 +438,8 @@ def _drain_posix(fd: int, timeout_s: float) -> bytes:
                 "(device disconnected or multiple access on port?)"
             )
         chunks.append(chunk)
-        if len(chunk) < _READ_CHUNK_BYTES:
+        got += len(chunk)
+        if len(chunk) < _READ_CHUNK_BYTES and got >= minimum:
             break
     return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 

@@ -7,6 +7,7 @@ import errno
 import fcntl
 import os
 import struct
+import sys
 import termios
 import time
 import tty
@@ -15,8 +16,9 @@ from pathlib import Path
 import pytest
 import serial
 
-from bridge.sources.base import ByteSource, SourceError, SourceEventKind
+from bridge.sources.base import ByteSource, MinimumReads, SourceError, SourceEventKind
 from bridge.sources.serial_port import (
+    MAX_READ_MINIMUM,
     SerialSettings,
     SerialSource,
     open_error_message,
@@ -216,6 +218,57 @@ def test_vanished_device_reconnects_at_the_same_path(pty: Pty) -> None:
         os.write(pty.master, b"after")
         assert read_until(source, 5) == b"after"
         assert source.disconnect_count == 1 and source.reconnect_count == 1
+    finally:
+        source.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="VMIN in select is Linux's")
+def test_a_read_can_wait_for_a_number_of_bytes(pty: Pty) -> None:
+    source = SerialSource(SerialSettings(port=str(pty.link)))
+    assert isinstance(source, MinimumReads) and source.read_minimum_supported
+    source.open()
+    try:
+        source.set_read_minimum(64)
+        os.write(pty.master, b"a" * 32)
+        t0 = time.monotonic()
+        assert source.read(0.1) == b""  # half of them: the read waits out its timeout
+        assert time.monotonic() - t0 >= 0.09
+        for _ in range(31):  # the rest, a byte at a time, as a USB converter may hand it on
+            os.write(pty.master, b"b")
+        assert source.read(0.5) == b""  # 63 bytes: still waiting
+        os.write(pty.master, b"c")
+        got = source.read(0.5)
+        assert got == b"a" * 32 + b"b" * 31 + b"c"  # all 64 in one read, once the 64th came
+        # Back to 1: a read returns at the first byte again.
+        source.set_read_minimum(1)
+        os.write(pty.master, b"d")
+        assert source.read(0.5) == b"d"
+        # Beyond what termios can hold: clamped to MAX_READ_MINIMUM.
+        source.set_read_minimum(10_000)
+        os.write(pty.master, b"e" * MAX_READ_MINIMUM)
+        assert len(source.read(0.5)) == MAX_READ_MINIMUM
+    finally:
+        source.close()
+
+
+def test_the_read_minimum_is_set_again_on_a_reconnected_port(pty: Pty) -> None:
+    settings = SerialSettings(port=str(pty.link), reconnect_initial_s=0.05, reconnect_max_s=0.1)
+    source = SerialSource(settings)
+    source.open()
+    try:
+        source.set_read_minimum(8)
+        assert source.read(0.02) == b""
+        pty.unplug()
+        source.read(0.05)
+        pty.plug()
+        deadline = time.monotonic() + 2.0
+        while not source.connected and time.monotonic() < deadline:
+            source.read(0.05)
+        assert source.connected
+        os.write(pty.master, b"1234")
+        assert source.read(0.1) == b""  # the new port waits for 8 too
+        os.write(pty.master, b"5678")
+        assert source.read(0.5) == b"12345678"
     finally:
         source.close()
 
