@@ -110,6 +110,8 @@ class Pipeline:
         self.last_estimate: Estimate | None = None
         """The latest estimate built (for a message, or every ``SNAPSHOT_MAX_AGE_S``)."""
         self._snapshot_time_s = 0.0
+        self._stamp_s = 0.0
+        """The latest sample's time (s), valid or not."""
         self._snapshot_s = -math.inf
         self._host_seq = 0
         self._last_info_request = -math.inf
@@ -179,7 +181,9 @@ class Pipeline:
         idle = not self.receiving(now)
         clock_quiet_s = endpoint.quiet_until_s(sample_driven=False)
         waits = self._minimum_reads
-        due_bytes = self._bytes_to_due(quiet_s) if waits is not None else 0
+        due_bytes = 0
+        if waits is not None and waits.read_minimum_supported:
+            due_bytes = self._bytes_to_due(quiet_s)
         timeout_s = self.timing.before_read(now, quiet_s, clock_quiet_s, idle, due_bytes)
         if waits is not None:
             waits.set_read_minimum(self.timing.read_minimum)
@@ -195,7 +199,7 @@ class Pipeline:
         binary or not known), for a read that waits for them (``bridge.loop_timing``)."""
         if self.decoder.stats.format != "binary" or self.stats.samples == 0:
             return 0
-        frames = frames_to_due(quiet_s, self._snapshot_time_s, self.timebase.nominal_dt_s)
+        frames = frames_to_due(quiet_s, self._stamp_s, self.timebase.nominal_dt_s)
         return frames * SAMPLE_WIRE_LEN - self.decoder.pending_bytes if frames else 0
 
     def _service(self, now: float) -> None:
@@ -259,6 +263,7 @@ class Pipeline:
                 self._warned_no_info = True
                 self.warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
         time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s, raw.lost_before)
+        self._stamp_s = time_s
         self._watch_clock()
         if not math.isnan(self._outage_since_s):
             out_s = raw.arrival_s - self._outage_since_s

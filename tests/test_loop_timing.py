@@ -231,8 +231,12 @@ def test_at_200_hz_reads_wait_for_the_due_frame_and_every_sample_is_processed(
 ) -> None:
     pipeline, stamps = _run_on_the_simulated_device(tmp_path, 200.0)
     assert pipeline.timing.byte_waits > 0
-    steps = [b - a for a, b in itertools.pairwise(stamps)]
-    assert all(18 <= step <= 22 for step in steps[5:]), steps
+    # One ATTITUDE per 20 ms of sample time. At 5 ms a sample, a stamp that the time base
+    # moves by a fraction of a millisecond as it settles can put the due time one sample
+    # later (a 25 ms step, then a 15 ms one), with holds as with byte waits; never more.
+    steps = [b - a for a, b in itertools.pairwise(stamps[5:])]
+    assert all(15 <= step <= 25 for step in steps), steps
+    assert abs(sum(steps) / len(steps) - 20.0) < 0.5
 
 
 def test_a_clock_driven_stream_falling_due_wakes_the_loop_for_a_service() -> None:

@@ -81,6 +81,15 @@ def read_until(source: SerialSource, n: int, timeout_s: float = 2.0) -> bytes:
     return got
 
 
+def replug(pty: Pty, source: SerialSource) -> None:
+    """Plug the pty back in and read until the source has reconnected to it."""
+    pty.plug()
+    deadline = time.monotonic() + 2.0
+    while not source.connected and time.monotonic() < deadline:
+        source.read(0.05)
+    assert source.connected
+
+
 def test_bytes_flow_both_ways(pty: Pty) -> None:
     source = SerialSource(SerialSettings(port=str(pty.link), baud=500000))
     assert isinstance(source, ByteSource)
@@ -209,11 +218,7 @@ def test_vanished_device_reconnects_at_the_same_path(pty: Pty) -> None:
         while time.monotonic() < end:
             assert source.read(0.05) == b""
         assert source.drain_events() == []
-        pty.plug()
-        deadline = time.monotonic() + 2.0
-        while not source.connected and time.monotonic() < deadline:
-            source.read(0.05)
-        assert source.connected
+        replug(pty, source)
         assert [e.kind for e in source.drain_events()] == [SourceEventKind.RECONNECTED]
         os.write(pty.master, b"after")
         assert read_until(source, 5) == b"after"
@@ -260,11 +265,7 @@ def test_the_read_minimum_is_set_again_on_a_reconnected_port(pty: Pty) -> None:
         assert source.read(0.02) == b""
         pty.unplug()
         source.read(0.05)
-        pty.plug()
-        deadline = time.monotonic() + 2.0
-        while not source.connected and time.monotonic() < deadline:
-            source.read(0.05)
-        assert source.connected
+        replug(pty, source)
         os.write(pty.master, b"1234")
         assert source.read(0.1) == b""  # the new port waits for 8 too
         os.write(pty.master, b"5678")
