@@ -4,7 +4,7 @@ its work.
 A child process (this file run with ``--child``) opens the pty's slave side as the bridge does
 (raw, non-blocking) and waits as the bridge's loop waits at the default stream rates
 (``bridge.loop_timing``): where the frames up to the next one a 50 Hz stream carries fit in
-``MAX_WAIT_BYTES`` (on Linux), it waits on the port for exactly those bytes (termios ``VMIN``)
+``MAX_READ_MINIMUM`` (on Linux), it waits on the port for exactly those bytes (termios ``VMIN``)
 and reads them; otherwise it sleeps until ``HOLD_LEAD_S`` before that frame is due, reads what
 waits, then waits on the port for the frame and reads it. The due frame goes back in one
 datagram (the bridge sends a sample's messages in one datagram). It decodes
@@ -22,11 +22,12 @@ import select
 import socket
 import subprocess
 import sys
-import termios
 import time
 import tty
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+import serial
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 # Run as a script (the child), the repository root comes next, so the child waits as this
@@ -35,18 +36,18 @@ sys.path.insert(1, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from soak import free_udp_port, proc_cpu_s, proc_status_number, write_all
 
-from bridge.loop_timing import HOLD_LEAD_S, MAX_WAIT_BYTES
+from bridge.loop_timing import HOLD_LEAD_S
 from bridge.protocol.binary import SAMPLE_WIRE_LEN, encode_sample
 from bridge.sim import Mpu9250Model, SimulatedImu, create_scenario
 from bridge.sim.pty_device import PtyDevice
+from bridge.sources.base import MAX_READ_MINIMUM
+from bridge.sources.serial_port import READ_MINIMUM_WORKS, drain_posix, set_vmin
 
 STREAM_RATE_HZ = 50.0
 """The default rate of the sample-driven streams (``EndpointSettings.imu_rate_hz``)."""
 WARMUP_S = 1.0
 WRITE_TICK_S = 0.001
 """Frames due are written at most every millisecond, as in ``bench/cpu.py``."""
-WAITS_FOR_BYTES = sys.platform.startswith("linux")
-"""Where the bridge's reads wait for a number of bytes (``bridge.sources.serial_port``)."""
 READY_TIMEOUT_S = 10.0
 READY = b"ready"
 SWITCHES = "voluntary_ctxt_switches"
@@ -96,28 +97,20 @@ def run_child(slave: str, udp_port: int, rate_hz: float) -> None:
         next_due = (frames // per_due + 1) * per_due
         hold_s = anchor_s + (next_due - 1) * period_s - HOLD_LEAD_S - time.monotonic()
         wait_bytes = (next_due - frames) * SAMPLE_WIRE_LEN - len(partial)
-        minimum = wait_bytes if WAITS_FOR_BYTES and 1 < wait_bytes <= MAX_WAIT_BYTES else 1
+        minimum = wait_bytes if READ_MINIMUM_WORKS and 1 < wait_bytes <= MAX_READ_MINIMUM else 1
         if minimum != vmin:
-            attrs = termios.tcgetattr(fd)
-            attrs[6][termios.VMIN], attrs[6][termios.VTIME] = minimum, 0
-            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+            set_vmin(fd, minimum)
             vmin = minimum
+        timeout_s = 0.05
         if minimum == 1 and math.isfinite(hold_s) and hold_s > 0.0:
             time.sleep(hold_s)
-        else:
-            select.select([fd], [], [], 0.05)
-        data = b""
+            timeout_s = 0.0
         try:
-            while len(data) < minimum or not data:
-                chunk = os.read(fd, 4096)
-                if not chunk:
-                    return  # the master closed: the run is over
-                data += chunk
-        except BlockingIOError:
-            if not data:
-                continue
-        except OSError:
-            return
+            data = drain_posix(fd, timeout_s, minimum)  # the bridge's own read
+        except (serial.SerialException, OSError):
+            return  # the master closed: the run is over
+        if not data:
+            continue
         now = time.monotonic()
         *complete, partial = (partial + data).split(b"\x00")
         for frame in complete:

@@ -18,7 +18,7 @@ promises allow:
   frame a stream is due with, it waits for that frame (at most ``HOLD_LEAD_S`` late). At
   1 kHz with the default streams: two wake-ups per 20 ms, the hold's and the due frame's.
 - Where the device's bytes can be waited for by count (``MinimumReads``: a Linux tty) and the
-  frames up to the one a stream is due with fit in ``MAX_WAIT_BYTES``, the loop waits for
+  frames up to the one a stream is due with fit in ``MAX_READ_MINIMUM``, the loop waits for
   exactly those bytes instead of holding: one wake-up per stream period instead of two (the
   hold's and the due frame's), the frames before the due one processed in the same wake-up.
   At 200 Hz with the default streams that is four 32-byte SAMPLE frames; at 1 kHz twenty, too
@@ -35,12 +35,12 @@ import math
 import time
 from collections.abc import Callable
 
+from bridge.sources.base import MAX_READ_MINIMUM
+
 HOLD_LEAD_S = 0.0003
 """The read waits on the device again this long (s) before a stream falls due. A sample is
 stamped no later than it arrives, so this only covers a sleep's overrun; a longer lead wakes
 the loop once more for the frame before the due one (at 1 kHz, 1 ms cost 1.5 % of a core)."""
-MAX_WAIT_BYTES = 255
-"""The most bytes a read can wait for (termios ``VMIN`` is one byte)."""
 DUE_FRAME_MARGIN = 0.05
 """``frames_to_due`` counts a sample stamped within this share of a period before the due time
 as the due one: one frame early (one more wake-up) rather than one late (a period's delay),
@@ -97,7 +97,7 @@ class LoopTiming:
         self.read_minimum = 1
         next_service_s = min(self.next_service_s, clock_quiet_until_s)
         hold_s = self._hold_s(now_s, min(quiet_until_s - HOLD_LEAD_S, next_service_s))
-        if hold_s > 0.0 and not idle and 1 < bytes_to_due <= MAX_WAIT_BYTES:
+        if hold_s > 0.0 and not idle and 1 < bytes_to_due <= MAX_READ_MINIMUM:
             # Wait for the due frame's bytes instead. A service or clock-driven stream falling
             # due shortly before it or after shares its wake-up (no later than a read timeout
             # after its time, should the frame be late).

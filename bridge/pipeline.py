@@ -27,7 +27,7 @@ from bridge.loop_timing import LoopTiming, frames_to_due
 from bridge.mavlink.endpoint import MavlinkEndpoint
 from bridge.pipeline_control import ControlPlane
 from bridge.pipeline_stats import PipelineStats
-from bridge.protocol.binary import SAMPLE_WIRE_LEN, encode_command
+from bridge.protocol.binary import encode_command
 from bridge.protocol.decoder import FrameDecoder
 from bridge.records import (
     DeviceInfo,
@@ -110,8 +110,6 @@ class Pipeline:
         self.last_estimate: Estimate | None = None
         """The latest estimate built (for a message, or every ``SNAPSHOT_MAX_AGE_S``)."""
         self._snapshot_time_s = 0.0
-        self._stamp_s = 0.0
-        """The latest sample's time (s), valid or not."""
         self._snapshot_s = -math.inf
         self._host_seq = 0
         self._last_info_request = -math.inf
@@ -136,9 +134,7 @@ class Pipeline:
         self._recording = (False, True)
         s = settings
         self.timing = LoopTiming(s.read_hold_max_s, s.read_timeout_s, s.idle_read_timeout_s)
-        self._minimum_reads = (
-            source if isinstance(source, MinimumReads) and source.read_minimum_supported else None
-        )
+        self._minimum_reads = source if isinstance(source, MinimumReads) else None
         """The source, when its reads can wait for a number of bytes (a Linux tty)."""
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -197,10 +193,9 @@ class Pipeline:
     def _bytes_to_due(self, quiet_s: float) -> int:
         """The bytes until the end of the binary SAMPLE frame a stream is due with (0 if not
         binary or not known), for a read that waits for them (``bridge.loop_timing``)."""
-        if self.decoder.stats.format != "binary" or self.stats.samples == 0:
-            return 0
-        frames = frames_to_due(quiet_s, self._stamp_s, self.timebase.nominal_dt_s)
-        return frames * SAMPLE_WIRE_LEN - self.decoder.pending_bytes if frames else 0
+        timebase = self.timebase
+        frames = frames_to_due(quiet_s, timebase.last_time_s, timebase.nominal_dt_s)
+        return self.decoder.bytes_for_samples(frames)
 
     def _service(self, now: float) -> None:
         """The loop's fixed work: link events, MAVLink requests, INFO requests, device texts,
@@ -263,7 +258,6 @@ class Pipeline:
                 self._warned_no_info = True
                 self.warn("no INFO from the device: assuming +/-250 deg/s, +/-2 g, no ASA")
         time_s, dt_s = self.timebase.stamp(raw.time_us, raw.arrival_s, raw.lost_before)
-        self._stamp_s = time_s
         self._watch_clock()
         if not math.isnan(self._outage_since_s):
             out_s = raw.arrival_s - self._outage_since_s

@@ -87,6 +87,11 @@ class Timebase:
         self._batch_n = 1
         self._batch_k = 0
 
+    @property
+    def last_time_s(self) -> float:
+        """The latest sample's time on the bridge clock (s); NaN before one, or after a reset."""
+        return self._last_time_s
+
     def set_nominal_rate(self, rate_hz: float) -> None:
         if rate_hz > 0:
             self.nominal_dt_s = 1.0 / rate_hz

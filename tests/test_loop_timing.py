@@ -21,7 +21,6 @@ from bridge.clock import BridgeClock
 from bridge.loop_timing import (
     DUE_FRAME_MARGIN,
     HOLD_LEAD_S,
-    MAX_WAIT_BYTES,
     SERVICE_INTERVAL_S,
     SHARED_WAKE_S,
     LoopTiming,
@@ -32,6 +31,7 @@ from bridge.pipeline import Pipeline
 from bridge.protocol.binary import SAMPLE_WIRE_LEN
 from bridge.settings import PipelineSettings
 from bridge.source_factory import SourceSettings, open_source
+from bridge.sources.base import MAX_READ_MINIMUM
 from bridge.sources.serial_port import SerialSettings, SerialSource
 
 
@@ -164,7 +164,7 @@ def test_a_read_waits_for_the_due_frames_bytes_instead_of_holding() -> None:
 def test_no_byte_wait_where_a_hold_would_not_be_or_the_bytes_are_too_many() -> None:
     loop, slept = timing(max_hold_s=0.02)
     loop.next_service_s = 1.02
-    loop.before_read(1.0, quiet_until_s=1.018, bytes_to_due=MAX_WAIT_BYTES + 1)
+    loop.before_read(1.0, quiet_until_s=1.018, bytes_to_due=MAX_READ_MINIMUM + 1)
     assert loop.read_minimum == 1 and len(slept) == 1  # a hold, as without byte waits
     loop.before_read(1.0, quiet_until_s=1.018, idle=True, bytes_to_due=128)
     assert loop.read_minimum == 1

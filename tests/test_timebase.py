@@ -1,5 +1,6 @@
 """Firmware time unwrapping and mapping onto the bridge clock."""
 
+import math
 from itertools import pairwise
 
 import pytest
@@ -130,3 +131,13 @@ def test_unexplained_jump_gives_nominal_dt_lost_samples_do_not():
     assert dt == pytest.approx(0.005) and tb.clock_jumps == 1
     _, dt = tb.stamp(1_320_000, 1.025, lost_before=3)  # 3 lost: a real 20 ms step
     assert dt == pytest.approx(0.020) and tb.clock_jumps == 1
+
+
+def test_last_time_is_the_latest_stamp_and_forgotten_on_reset():
+    tb = Timebase()
+    assert math.isnan(tb.last_time_s)
+    for i in range(3):
+        t, _ = tb.stamp(1_000_000 + 5000 * i, 2.0 + 0.005 * i)
+        assert tb.last_time_s == t
+    tb.reset()
+    assert math.isnan(tb.last_time_s)

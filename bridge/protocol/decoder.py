@@ -36,7 +36,12 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from bridge.protocol.binary import PROTOCOL_VERSION, PacketError, decode_packet_with_seq
+from bridge.protocol.binary import (
+    PROTOCOL_VERSION,
+    SAMPLE_WIRE_LEN,
+    PacketError,
+    decode_packet_with_seq,
+)
 from bridge.protocol.cobs import CobsError, cobs_decode
 from bridge.protocol.sequence import (
     DEFAULT_SEQUENCE_SETTINGS,
@@ -173,6 +178,14 @@ class FrameDecoder:
     def pending_bytes(self) -> int:
         """Bytes held back: an incomplete frame, or undecided bytes while detecting."""
         return len(self._tail) + len(self._probe_buf)
+
+    def bytes_for_samples(self, samples: int) -> int:
+        """The bytes still to come before ``samples`` more binary SAMPLE frames are complete,
+        the part of a frame already held counted; 0 unless the stream is binary (text lines
+        have no fixed length)."""
+        if samples <= 0 or self._stats.format != "binary":
+            return 0
+        return samples * SAMPLE_WIRE_LEN - len(self._tail)
 
     @property
     def stats(self) -> DecoderStats:

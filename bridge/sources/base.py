@@ -115,6 +115,10 @@ class ByteSource(Protocol):
         ...
 
 
+MAX_READ_MINIMUM = 255
+"""The most bytes a ``MinimumReads`` read can wait for (termios ``VMIN`` is one byte)."""
+
+
 @runtime_checkable
 class MinimumReads(Protocol):
     """A source whose reads can wait until a number of bytes has arrived (a tty on Linux:
@@ -127,5 +131,6 @@ class MinimumReads(Protocol):
         ...
 
     def set_read_minimum(self, nbytes: int) -> None:
-        """From the next read on, wait until ``nbytes`` are waiting (1: any)."""
+        """From the next read on, wait until ``nbytes`` (at most ``MAX_READ_MINIMUM``) are
+        waiting (1: any)."""
         ...

@@ -43,7 +43,13 @@ from dataclasses import dataclass
 import serial
 import serial.tools.list_ports
 
-from bridge.sources.base import EventQueue, SourceError, SourceEvent, SourceEventKind
+from bridge.sources.base import (
+    MAX_READ_MINIMUM,
+    EventQueue,
+    SourceError,
+    SourceEvent,
+    SourceEventKind,
+)
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +57,7 @@ _READ_CHUNK_BYTES = 65536
 """Bytes asked of one ``os.read``; at 500000 baud the device sends at most ~50 kB/s, so one
 read nearly always empties the kernel's buffer (a full chunk is followed by another read)."""
 
-MAX_READ_MINIMUM = 255
-"""The most bytes a read can wait for: termios ``VMIN`` is one byte."""
-_READ_MINIMUM_WORKS = sys.platform.startswith("linux")
+READ_MINIMUM_WORKS = sys.platform.startswith("linux")
 """Where ``select`` honours ``VMIN`` (see the module docstring)."""
 
 _PERMISSION_ERRNOS = frozenset({errno.EACCES, errno.EPERM})
@@ -219,7 +223,7 @@ class SerialSource:
         self._read_minimum = 1
         self._vmin: tuple[serial.Serial, int] | None = None
         """The port and the ``VMIN`` last set on it (None: pyserial's own, which waits for 1)."""
-        self._read_minimum_works = _READ_MINIMUM_WORKS
+        self._read_minimum_works = READ_MINIMUM_WORKS
         self.bytes_read = 0
         self.bytes_written = 0
         self.write_bytes_dropped = 0
@@ -325,7 +329,7 @@ class SerialSource:
                 vmin is not None and (vmin[0] is not port or vmin[1] != minimum)
             ):
                 minimum = self._apply_vmin(port, minimum)
-            data = _drain_posix(port.fileno(), timeout_s, minimum)
+            data = drain_posix(port.fileno(), timeout_s, minimum)
         else:
             if self._read_timeout_s != timeout_s:
                 port.timeout = timeout_s
@@ -339,15 +343,9 @@ class SerialSource:
     def _apply_vmin(self, port: serial.Serial, minimum: int) -> int:
         """Set ``VMIN`` to ``minimum`` (``VTIME`` 0) on ``port``; the minimum in force (1, and
         no more attempts, if the port refuses: not a tty)."""
-        import termios  # POSIX only; this runs only where the minimum works (Linux)
-
-        fd = port.fileno()
         try:
-            attrs = termios.tcgetattr(fd)
-            attrs[6][termios.VMIN] = minimum
-            attrs[6][termios.VTIME] = 0
-            termios.tcsetattr(fd, termios.TCSANOW, attrs)
-        except (termios.error, OSError) as exc:
+            set_vmin(port.fileno(), minimum)
+        except OSError as exc:
             log.info("%s: reads wait for one byte at a time (%s)", self.description, exc)
             self._read_minimum_works = False
             self._vmin = None
@@ -407,7 +405,21 @@ class SerialSource:
         self._next_attempt_s = self._clock() + self._backoff_s
 
 
-def _drain_posix(fd: int, timeout_s: float, minimum: int = 1) -> bytes:
+def set_vmin(fd: int, minimum: int) -> None:
+    """Set the tty ``fd``'s ``VMIN`` to ``minimum`` and ``VTIME`` to 0; ``OSError`` (for
+    termios's own error too) when it is not a tty."""
+    import termios  # POSIX only; called only where the minimum works (Linux)
+
+    try:
+        attrs = termios.tcgetattr(fd)
+        attrs[6][termios.VMIN] = minimum
+        attrs[6][termios.VTIME] = 0
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    except termios.error as exc:
+        raise OSError(*exc.args) from exc
+
+
+def drain_posix(fd: int, timeout_s: float, minimum: int = 1) -> bytes:
     """Wait up to ``timeout_s`` for the port, then take every byte waiting, without blocking.
 
     The port's descriptor is non-blocking (pyserial opens it ``O_NONBLOCK``), so reads go to

@@ -8,7 +8,13 @@ import time
 
 import pytest
 
-from bridge.protocol.binary import encode_command, encode_info, encode_sample, encode_text
+from bridge.protocol.binary import (
+    SAMPLE_WIRE_LEN,
+    encode_command,
+    encode_info,
+    encode_sample,
+    encode_text,
+)
 from bridge.protocol.decoder import DecoderStats, FrameDecoder
 from bridge.protocol.text import format_sample
 from bridge.records import (
@@ -571,3 +577,20 @@ def test_binary_decoding_is_fast_enough_for_1khz() -> None:
     assert decoder.stats.samples_lost == 0
     # Measured at about 5 us per sample; 100 us would still be only 10 % of a core at 1 kHz.
     assert elapsed / count < 100e-6
+
+
+def test_bytes_for_samples_counts_the_frames_still_to_come_in_a_binary_stream() -> None:
+    frames = [encode_sample(sample(seq), seq) for seq in range(3)]
+    assert all(len(frame) == SAMPLE_WIRE_LEN for frame in frames)
+    assert FrameDecoder("auto").bytes_for_samples(4) == 0  # the format is not known yet
+    decoder = FrameDecoder("binary")
+    assert decoder.bytes_for_samples(4) == 4 * SAMPLE_WIRE_LEN
+    decoder.feed(frames[0] + frames[1][:10], 1.0)
+    # Ten bytes of the next frame are in: four more frames need 4 x 32 - 10 bytes.
+    assert decoder.bytes_for_samples(4) == 4 * SAMPLE_WIRE_LEN - 10
+    assert decoder.bytes_for_samples(0) == 0
+    decoder.feed(frames[1][10:], 1.1)
+    assert decoder.bytes_for_samples(1) == SAMPLE_WIRE_LEN
+    text = FrameDecoder("text")
+    text.feed(format_sample(text_sample(1)), 1.0)
+    assert text.bytes_for_samples(4) == 0  # lines have no fixed length
