@@ -22,7 +22,8 @@ promises allow:
   exactly those bytes instead of holding: one wake-up per stream period instead of two (the
   hold's and the due frame's), the frames before the due one processed in the same wake-up.
   At 200 Hz with the default streams that is four 32-byte SAMPLE frames; at 1 kHz twenty, too
-  many, so there the hold stays (the frames before the due one would otherwise delay it).
+  many, so there the hold stays (the frames before the due one would otherwise delay it),
+  except in a turn that starts late, a few frames before the due one.
 - While the pipeline is ``idle`` (no sample for its link timeout: the device silent or
   unplugged), a read waits up to ``idle_read_timeout_s`` instead of ``read_timeout_s``, and
   the fixed work runs that seldom: about 20 wake-ups a second instead of 100 at the defaults.

@@ -218,8 +218,10 @@ def _run_on_the_simulated_device(tmp_path: Path, rate_hz: float) -> tuple[Pipeli
 
 def test_at_1_khz_frames_wait_in_holds_and_every_sample_is_processed(tmp_path: Path) -> None:
     pipeline, stamps = _run_on_the_simulated_device(tmp_path, 1000.0)
+    # Twenty frames to each due one are too many bytes to wait for: the loop holds. (A loop
+    # that fell behind, a few frames from the due one, may wait for their bytes instead; the
+    # steady state is checked without wall-clock timing in the loop simulation above.)
     assert pipeline.timing.holds > 0
-    assert pipeline.timing.byte_waits == 0  # twenty frames to each due one: too many bytes
     # ATTITUDE (50 Hz) still carries a sample every 20 ms of sample time, none skipped.
     steps = [b - a for a, b in itertools.pairwise(stamps)]
     assert all(18 <= step <= 22 for step in steps[5:]), steps
