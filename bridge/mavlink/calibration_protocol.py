@@ -127,12 +127,19 @@ class CalibrationProtocol:
     def running(self) -> CalibrationKind | None:
         return None if self._run is None else self._run.kind
 
-    def mag_cal_progress(self, mag_ut: np.ndarray | None) -> Any | None:
+    @property
+    def compass_running(self) -> bool:
+        """A compass calibration asked for or collecting; not once its result waits for
+        acceptance (the report says it then)."""
         run = self._run
         if run is None or run.kind not in COMPASS_KINDS:
+            return False
+        return run.progress is None or not run.progress.finished
+
+    def mag_cal_progress(self, mag_ut: np.ndarray | None) -> Any | None:
+        run = self._run
+        if run is None or not self.compass_running:
             return None
-        if run.progress is not None and run.progress.finished:
-            return None  # a result waiting for acceptance: the report says it
         return cm.mag_cal_progress(run.progress, mag_ut)
 
     def mag_cal_report(self) -> Any | None:

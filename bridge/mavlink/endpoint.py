@@ -289,6 +289,10 @@ class MavlinkEndpoint:
         state = self._state
         built: dict[int, Any] = {}
         clients = self._clients()
+        for msg_id, active in registry.GATED_CLOCK_STREAMS:
+            dormant = not active(state)
+            for client in clients:
+                client.schedule.set_dormant(msg_id, dormant)
         for client in clients:
             due = client.schedule.due_ids(now_s, sample_driven=False)
             if not due:

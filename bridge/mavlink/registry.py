@@ -36,6 +36,11 @@ class CalibrationView(Protocol):
         """A calibration runs (HEARTBEAT says MAV_STATE_CALIBRATING)."""
         ...
 
+    @property
+    def compass_running(self) -> bool:
+        """A compass calibration collects readings (MAG_CAL_PROGRESS has something to say)."""
+        ...
+
     def mag_cal_progress(self, mag_ut: np.ndarray | None) -> Any | None:
         """MAG_CAL_PROGRESS while a compass calibration runs, else None."""
         ...
@@ -47,6 +52,7 @@ class CalibrationView(Protocol):
 
 class _NoCalibration:
     calibrating = False
+    compass_running = False
 
     def mag_cal_progress(self, mag_ut: np.ndarray | None) -> Any | None:
         return None
@@ -137,7 +143,9 @@ class MessageRow:
     REQUEST_DATA_STREAM does not touch it); ``unavailable`` the REQUEST_MESSAGE result when
     ``build`` gives None; ``mag_flagged`` rows get ``mag_updated`` per connection;
     ``change_key`` rows are also sent at once (unless stopped) when the key changes;
-    ``request`` replaces the default REQUEST_MESSAGE handling."""
+    ``request`` replaces the default REQUEST_MESSAGE handling; ``active`` (clock-driven rows)
+    says whether the message has anything to send: while it is False the stream is dormant
+    (``StreamSchedule.set_dormant``) and wakes nobody."""
 
     msg_id: int
     driver: Driver
@@ -149,6 +157,7 @@ class MessageRow:
     change_key: Callable[[Published], Hashable] | None = None
     request: Request | None = None
     wire: WireForm | None = None
+    active: Callable[[Published], bool] | None = None
 
     @property
     def name(self) -> str:
@@ -250,6 +259,10 @@ def _mag_cal_progress(s: Published, t: float, mag_updated: bool) -> Any:
     return s.calibration.mag_cal_progress(s.mag_ut)
 
 
+def _compass_running(s: Published) -> bool:
+    return s.calibration.compass_running
+
+
 def _mag_cal_report(s: Published, t: float, mag_updated: bool) -> Any:
     return s.calibration.mag_cal_report()
 
@@ -330,6 +343,7 @@ ROWS: tuple[MessageRow, ...] = (
         _mag_cal_progress,
         "mag_cal_progress_rate_hz",
         unavailable=TEMPORARILY,
+        active=_compass_running,  # 10 Hz of wake-ups for nothing otherwise
     ),
     # On request only.
     MessageRow(M.MAVLINK_MSG_ID_MAG_CAL_REPORT, ONCE, _mag_cal_report, unavailable=TEMPORARILY),
@@ -342,6 +356,10 @@ PERIODIC: tuple[MessageRow, ...] = tuple(row for row in ROWS if row.driver is no
 SAMPLE_ROWS: tuple[MessageRow, ...] = tuple(row for row in ROWS if row.driver is SAMPLE)
 CLOCK_ROWS: tuple[MessageRow, ...] = tuple(row for row in ROWS if row.driver is CLOCK)
 SAMPLE_DRIVEN: frozenset[int] = frozenset(row.msg_id for row in SAMPLE_ROWS)
+GATED_CLOCK_STREAMS: tuple[tuple[int, Callable[[Published], bool]], ...] = tuple(
+    (row.msg_id, row.active) for row in CLOCK_ROWS if row.active is not None
+)
+"""(id, active) of the clock-driven rows that are dormant while they have nothing to send."""
 
 
 def _stream_groups() -> dict[int, tuple[int, ...]]:

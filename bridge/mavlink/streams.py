@@ -19,6 +19,11 @@ Most samples send nothing (50 Hz streams from 1 kHz samples): ``due_ids`` keeps,
 and answers from it without looking at any stream. The window is the intersection of each
 stream's "not due" range, narrowed by ``_QUIET_MARGIN_S`` on both sides, so float round-off
 never skips a due stream: near a window's edge every stream is asked exactly as ``due`` asks.
+
+A stream can be dormant (``set_dormant``): it keeps its interval, and MESSAGE_INTERVAL still
+reports it, but it is never due and does not narrow the quiet window, so a stream with nothing
+to send (MAG_CAL_PROGRESS while no compass calibration runs) does not wake the read loop. Woken,
+it is due at the next check.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ class _StreamState:
     requested_interval_s: float | None
     sample_driven: bool
     next_due_s: float | None = None
+    dormant: bool = False
 
 
 def interval_from_rate(rate_hz: float) -> float | None:
@@ -148,6 +154,19 @@ class StreamSchedule:
         state.next_due_s = None
         self._invalidate()
 
+    def set_dormant(self, msg_id: int, dormant: bool) -> None:
+        """Put the stream to sleep (never due, its interval kept) or wake it (due at the next
+        check). Setting the state it already has changes nothing."""
+        state = self._streams[msg_id]
+        if state.dormant is dormant:
+            return
+        state.dormant = dormant
+        state.next_due_s = None
+        self._invalidate()
+
+    def dormant(self, msg_id: int) -> bool:
+        return self._streams[msg_id].dormant
+
     def reset_to_default(self, msg_id: int) -> None:
         self.set_interval(msg_id, self._streams[msg_id].default_interval_s)
 
@@ -205,8 +224,8 @@ class StreamSchedule:
         start_s, end_s = -math.inf, math.inf
         for msg_id in self._group_ids[sample_driven]:
             interval = self.interval_s(msg_id)
-            if interval is None:
-                continue  # stopped: never due
+            if interval is None or self._streams[msg_id].dormant:
+                continue  # stopped or dormant: never due
             next_due_s = self._streams[msg_id].next_due_s
             if next_due_s is None:
                 return _NEVER_QUIET
@@ -232,7 +251,7 @@ class StreamSchedule:
     def _due(self, msg_id: int, now_s: float) -> bool:
         state = self._streams[msg_id]
         interval = self.interval_s(msg_id)
-        if interval is None:
+        if interval is None or state.dormant:
             return False
         if state.next_due_s is None:
             state.next_due_s = now_s + interval

@@ -79,6 +79,23 @@ def test_progress_at_10_hz_with_status_percentage_and_sections(station, clock):
         assert bytes(last.completion_mask) == MASK
 
 
+def test_progress_sleeps_without_a_compass_calibration(station, clock):
+    """MAG_CAL_PROGRESS (10 Hz while one runs) does not wake the read loop otherwise: the
+    clock-driven streams' quiet window is then the 1 Hz ones'."""
+    endpoint = station.endpoint
+    station.run_ticks(clock.now_s + 0.1)
+    assert endpoint.quiet_until_s(sample_driven=False) - clock.now_s > 0.5
+    start(station)
+    station.update(Kind.COMPASS, State.WAITING, "Turn the vehicle through all orientations")
+    assert len(of_type(station.run_ticks(clock.now_s + 0.02), "MAG_CAL_PROGRESS")) == 1
+    assert endpoint.quiet_until_s(sample_driven=False) - clock.now_s <= 0.1
+    ack, _, _ = station.command(DO_CANCEL_MAG_CAL, 0)
+    assert ack.result == ACCEPTED
+    station.update(Kind.COMPASS, State.CANCELLED, "Calibration cancelled")
+    station.run_ticks(clock.now_s + 0.02)
+    assert endpoint.quiet_until_s(sample_driven=False) - clock.now_s > 0.5
+
+
 def test_a_success_is_reported_with_the_fit_and_progress_stops(station, clock):
     start(station)
     station.update(Kind.COMPASS, State.COLLECTING, "Turning", pct=50.0)

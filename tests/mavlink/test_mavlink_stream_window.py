@@ -127,3 +127,37 @@ def test_quiet_until_is_unknown_with_a_stream_on_every_sample() -> None:
     for k in range(10):
         schedule.due_ids(k * 0.001, sample_driven=True)
         assert schedule.quiet_until_s() == -math.inf
+
+
+def test_a_dormant_stream_is_never_due_and_keeps_its_interval() -> None:
+    """MAG_CAL_PROGRESS without a compass calibration: its interval stays (MESSAGE_INTERVAL
+    reports it), but it is never due and does not shorten the quiet window the loop sleeps
+    through; woken, it is due at the next check."""
+    rates = {msg_id: 1.0 for msg_id in CLOCK_IDS}
+    fast_id = CLOCK_IDS[-1]
+    rates[fast_id] = 10.0
+    schedule = StreamSchedule(rates, None, min_clock_interval_s=0.02)
+    assert set(schedule.due_ids(0.0, sample_driven=False)) == set(CLOCK_IDS)
+    schedule.due_ids(0.001, sample_driven=False)
+    assert schedule.quiet_until_s(sample_driven=False) == pytest.approx(0.1, abs=1e-5)
+    schedule.set_dormant(fast_id, True)
+    assert schedule.dormant(fast_id)
+    assert schedule.interval_us(fast_id) == 100_000
+    sent = [schedule.due_ids(k * 0.01, sample_driven=False) for k in range(1, 99)]
+    assert not any(sent)  # the 1 Hz streams are not due before 1 s, the 10 Hz one never
+    schedule.set_dormant(fast_id, True)  # no change: still asleep, the window kept
+    assert schedule.quiet_until_s(sample_driven=False) == pytest.approx(1.0, abs=1e-5)
+    assert not schedule.due(fast_id, 0.995)
+    schedule.set_dormant(fast_id, False)
+    assert schedule.due_ids(0.996, sample_driven=False) == (fast_id,)
+    assert schedule.due_ids(1.05, sample_driven=False) == tuple(
+        i for i in CLOCK_IDS if i != fast_id
+    )
+    assert schedule.due_ids(1.096, sample_driven=False) == (fast_id,)
+
+
+def test_a_group_of_dormant_or_stopped_streams_is_quiet_for_ever() -> None:
+    schedule = StreamSchedule({CLOCK_IDS[0]: 10.0, CLOCK_IDS[1]: 0.0}, None)
+    schedule.set_dormant(CLOCK_IDS[0], True)
+    assert schedule.due_ids(0.0, sample_driven=False) == ()
+    assert schedule.quiet_until_s(sample_driven=False) == math.inf
