@@ -25,9 +25,11 @@ promises allow:
   many, so there the hold stays (the frames before the due one would otherwise delay it),
   except in a turn that starts late, a few frames before the due one.
 - While the pipeline is ``idle`` (no sample for its link timeout: the device silent or
-  unplugged), a read waits up to ``idle_read_timeout_s`` instead of ``read_timeout_s``, and
-  the fixed work runs that seldom: about 20 wake-ups a second instead of 100 at the defaults.
-  A clock-driven stream still wakes the loop when it falls due.
+  unplugged), there are no holds; a read waits up to ``idle_read_timeout_s`` instead of
+  ``read_timeout_s``, and the fixed work runs that seldom: about 20 wake-ups a second instead
+  of 100 at the defaults, with or without a ground station (with none, no stream is ever due,
+  and a hold would end at each 20 ms service). A clock-driven stream still wakes the loop when
+  it falls due.
 """
 
 from __future__ import annotations
@@ -97,8 +99,10 @@ class LoopTiming:
         self._clock_due_s = clock_quiet_until_s
         self.read_minimum = 1
         next_service_s = min(self.next_service_s, clock_quiet_until_s)
-        hold_s = self._hold_s(now_s, min(quiet_until_s - HOLD_LEAD_S, next_service_s))
-        if hold_s > 0.0 and not idle and 1 < bytes_to_due <= MAX_READ_MINIMUM:
+        hold_s = 0.0
+        if not idle:  # no sample is coming: nothing to gather, the idle wait is the read's
+            hold_s = self._hold_s(now_s, min(quiet_until_s - HOLD_LEAD_S, next_service_s))
+        if hold_s > 0.0 and 1 < bytes_to_due <= MAX_READ_MINIMUM:
             # Wait for the due frame's bytes instead. A service or clock-driven stream falling
             # due shortly before it or after shares its wake-up (no later than a read timeout
             # after its time, should the frame be late).
@@ -118,11 +122,14 @@ class LoopTiming:
         longest_s = self.idle_read_timeout_s if idle else self.read_timeout_s
         return min(longest_s, max(0.0, next_service_s - now_s))
 
-    def serve_before_hold(self, now_s: float, quiet_until_s: float) -> bool:
+    def serve_before_hold(self, now_s: float, quiet_until_s: float, idle: bool = False) -> bool:
         """Whether the fixed work runs now, before the read: the loop is awake and about to
         leave the bytes waiting, and the service would fall due within that hold and wake it
         once more. Run now instead, the service shares the wake-up of the sample that went out
-        (at 1 kHz with the default streams, two wake-ups per 20 ms instead of three)."""
+        (at 1 kHz with the default streams, two wake-ups per 20 ms instead of three). Never
+        while ``idle``: there is no hold then, and the service keeps its idle interval."""
+        if idle:
+            return False
         hold_s = self._hold_s(now_s, quiet_until_s - HOLD_LEAD_S)
         if hold_s <= 0.0 or self.next_service_s > now_s + hold_s:
             return False

@@ -171,10 +171,10 @@ class Pipeline:
         for the link timeout, the loop waits and serves less often)."""
         endpoint = self.endpoint
         now, quiet_s = self.clock(), endpoint.quiet_until_s()
-        if self.timing.serve_before_hold(now, quiet_s):
+        idle = not self.receiving(now)
+        if self.timing.serve_before_hold(now, quiet_s, idle):
             self._service(now)  # it may change the streams
             now, quiet_s = self.clock(), endpoint.quiet_until_s()
-        idle = not self.receiving(now)
         clock_quiet_s = endpoint.quiet_until_s(sample_driven=False)
         waits = self._minimum_reads
         due_bytes = 0

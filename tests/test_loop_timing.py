@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from bridge_harness import Listener, RunningBridge
+from bridge_harness import Listener, RunningBridge, free_udp_port
 
 from bridge.clock import BridgeClock
 from bridge.loop_timing import (
@@ -290,6 +290,13 @@ def test_idle_the_read_waits_longer_and_the_fixed_work_runs_less_often() -> None
     wait_s = loop.before_read(2.0, -math.inf, clock_quiet_until_s=2.03, idle=True)
     assert math.isclose(wait_s, 0.03)
     assert slept == []  # no hold with no sample coming
+    # No ground station (a udpin output nobody talks to): no stream is ever due, and still no
+    # hold, nor a service before one.
+    loop.service_due(3.0, got_data=False, idle=True)
+    assert not loop.serve_before_hold(3.04, math.inf, idle=True)
+    assert math.isclose(loop.before_read(3.04, math.inf, idle=True), 0.01)
+    assert loop.serve_before_hold(3.04, math.inf)  # not idle: the service shares the wake-up
+    assert slept == []
     # An idle wait shorter than the usual service interval never shortens the interval.
     short = LoopTiming(0.02, read_timeout_s=0.01, idle_read_timeout_s=0.0, sleep=slept.append)
     assert short.service_due(1.0, got_data=False, idle=True)
@@ -297,14 +304,18 @@ def test_idle_the_read_waits_longer_and_the_fixed_work_runs_less_often() -> None
     assert short.before_read(1.0, -math.inf, idle=True) == 0.0
 
 
-def test_a_silent_device_wakes_the_loop_about_20_times_a_second(tmp_path: Path) -> None:
+@pytest.mark.parametrize("ground_station", [True, False])
+def test_a_silent_device_wakes_the_loop_about_20_times_a_second(ground_station: bool) -> None:
+    """With a ground station (udpout) or none (a udpin output nobody has talked to, so no
+    stream is ever due)."""
     master, slave = os.openpty()
     port = os.ttyname(slave)
     os.close(slave)
     listener = Listener()
-    settings = PipelineSettings(
-        endpoint=EndpointSettings(outputs=(f"udpout:127.0.0.1:{listener.port}",))
-    )
+    output = f"udpout:127.0.0.1:{listener.port}"
+    if not ground_station:
+        output = f"udpin:127.0.0.1:{free_udp_port()}"
+    settings = PipelineSettings(endpoint=EndpointSettings(outputs=(output,)))
     pipeline = Pipeline(SerialSource(SerialSettings(port=port)), settings, clock=BridgeClock())
     services: list[float] = []
     serve = pipeline._service
@@ -317,7 +328,10 @@ def test_a_silent_device_wakes_the_loop_about_20_times_a_second(tmp_path: Path) 
     bridge = RunningBridge(pipeline).start()
     try:
         # The link counts as silent after its timeout (0.5 s); look from then on.
-        listener.collect_until("a HEARTBEAT", lambda got: bool(got.of("HEARTBEAT")))
+        if ground_station:
+            listener.collect_until("a HEARTBEAT", lambda got: bool(got.of("HEARTBEAT")))
+        else:
+            listener.collect(settings.link_timeout_s)
         assert not pipeline.receiving(pipeline.clock())
         start = time.monotonic()
         first = len(services)
@@ -328,7 +342,8 @@ def test_a_silent_device_wakes_the_loop_about_20_times_a_second(tmp_path: Path) 
         bridge.stop()
         listener.close()
         os.close(master)
-    assert idle.of("HEARTBEAT")  # the clock-driven streams go on while idle (1 Hz)
+    # The clock-driven streams go on while idle (1 Hz), to a ground station that is there.
+    assert bool(idle.of("HEARTBEAT")) is ground_station
     # At most one service per idle wait (50 ms) and per HEARTBEAT, with room; a loaded machine
     # only makes fewer. Without the idle wait it would be about 100 a second.
     assert 1 <= served <= elapsed_s / settings.idle_read_timeout_s + 2 * elapsed_s + 5
