@@ -92,4 +92,5 @@ class CompassUpdate:
         dx += gain * y
         # Joseph form, valid for the constrained gain: (I - k e3^T) P (I - k e3^T)^T + r k k^T.
         pk = P[:, 2].copy()
-        return P - np.outer(gain, pk) - np.outer(pk, gain) + np.outer(gain, gain) * (pzz + r)
+        kp = np.outer(gain, pk)  # its transpose is outer(pk, gain), element for element
+        return P - kp - kp.T + np.outer(gain, gain) * (pzz + r)

@@ -128,16 +128,19 @@ class GravityUpdate:
         cfg = self._settings
         if gated:
             gain[3:] = 0.0  # an implausible innovation teaches the slow states nothing
-        if self._coef.learn_scale:
-            # Gravity sees a scale error only through rotation about a horizontal axis
-            # (``scale_min_turn_rad``).
-            hk = h[:, 6:]
-            weak = hk[0] * hk[0] + hk[1] * hk[1] < cfg.scale_min_turn_rad**2
-            gain[6:][weak] = 0.0
         if accel_dev > cfg.scale_learning_max_accel_dev:
             # The specific force departs from g: linear or centripetal acceleration, which
             # looks like a rate error; the scale factors learn only from clean gravity.
             gain[6:] = 0.0
+        elif self._coef.learn_scale:
+            # Gravity sees a scale error only through rotation about a horizontal axis
+            # (``scale_min_turn_rad``). On plain floats: three numpy calls on 3-vectors cost
+            # more than the whole test.
+            least = cfg.scale_min_turn_rad**2
+            row0, row1 = h[:, 6:].tolist()
+            for i in range(3):
+                if row0[i] * row0[i] + row1[i] * row1[i] < least:
+                    gain[6 + i] = 0.0
         if not cfg.accel_corrects_heading:
             # Gravity carries no heading information: a heading correction through the
             # correlations only amplifies model errors, so that gain row is zeroed.
