@@ -23,10 +23,11 @@ What runs, one measurement after the other:
   without a target.
 - **``imu-bridge run --sim`` at 200 Hz**: the bridge with its simulated Arduino (a thread of the
   same process), so the process's CPU is the bridge and the simulator together.
-- **With ``--ablation``, the bridge with the ekf's updates skipped, 200 Hz and 1 kHz**
-  (``bench/cpu_ablation.py``): the same pty runs, the estimator's prediction and corrections
-  taken out after its first sample. Its CPU is the most any faster estimator, compiled or not,
-  could save; printed without a verdict.
+- **With ``--ablation``, the bridge with part of its work taken out, 200 Hz and 1 kHz**
+  (``bench/cpu_ablation.py``): the same pty runs, (1) with the estimator's prediction and
+  corrections taken out after its first sample: the most any faster estimator, compiled or not,
+  could save; (2) with the samples no message goes out with stopped after their time stamp: what
+  a compiled path for the samples between messages could not save. Printed without a verdict.
 - **The machine's floor, 200 Hz and 1 kHz** (``bench/cpu_floor.py``): a process that waits as
   the bridge's loop does at the default rates and sends the due frame back in one datagram,
   with none of the bridge's work, fed the same way. What it costs, any program with the bridge's
@@ -98,6 +99,8 @@ WRITE_TICK_S = 0.001
 """Frames due are written at most every millisecond, as USB full speed delivers them."""
 
 ABLATION_SCRIPT = Path(__file__).resolve().parent / "cpu_ablation.py"
+ABLATION_NAMES = {"ekf": "ekf updates skipped", "due-only": "due samples only"}
+"""The report's name for each ``bench/cpu_ablation.py`` kind."""
 
 SWITCHES = "voluntary_ctxt_switches"
 """The /proc/PID/status field counting the times the bridge slept and was woken."""
@@ -112,8 +115,8 @@ class PtyMeasurement:
     rate_hz: float
     every_sample: bool
     """The ground station asked RAW_IMU at the sample rate (else: the default rates)."""
-    ablated: bool
-    """The bridge ran with the ekf's updates skipped (``bench/cpu_ablation.py``)."""
+    ablation: str | None
+    """The ``bench/cpu_ablation.py`` kind the bridge ran with (None: the real bridge)."""
     window_s: float
     cpu_percent: float
     frames: int
@@ -164,21 +167,21 @@ def _default_config(directory: Path) -> None:
 
 
 def measure_pty(
-    rate_hz: float, seconds: float, every_sample: bool = False, ablated: bool = False
+    rate_hz: float, seconds: float, every_sample: bool = False, ablation: str | None = None
 ) -> PtyMeasurement:
     """The bridge on a pty fed at ``rate_hz`` for ``WARMUP_S`` + ``seconds``; the ground
-    station asks RAW_IMU with ``every_sample`` or leaves the default rates; ``ablated`` starts
-    the bridge with the ekf's updates skipped."""
+    station asks RAW_IMU with ``every_sample`` or leaves the default rates; ``ablation`` starts
+    the bridge with that ``bench/cpu_ablation.py`` kind."""
     with tempfile.TemporaryDirectory(prefix="imu-bridge-cpu-") as tmp:
         directory = Path(tmp)
         _default_config(directory)
         udp_port = free_udp_port()
         pty = PtyDevice("the CPU benchmark")
         command = bridge_command(pty.slave_name, udp_port, directory, None)
-        if ablated:
+        if ablation is not None:
             if command[1:3] != ["-m", "bridge.cli"]:
                 raise RuntimeError(f"unexpected bridge command {command[:3]}: cannot ablate it")
-            command[1:3] = [str(ABLATION_SCRIPT)]
+            command[1:3] = [str(ABLATION_SCRIPT), ablation]
         with open(directory / "bridge.log", "wb") as log_file:
             bridge = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
         client = GoodClient(udp_port, None, round(1e6 / rate_hz) if every_sample else None)
@@ -205,7 +208,7 @@ def measure_pty(
     return PtyMeasurement(
         rate_hz=rate_hz,
         every_sample=every_sample,
-        ablated=ablated,
+        ablation=ablation,
         window_s=window_s,
         cpu_percent=100.0 * (cpu_end - cpu_start) / window_s,
         frames=feed.frames,
@@ -314,11 +317,11 @@ def format_report(
         lines.append(f"{name:<46} {value:>10} {target:>10}  {verdict}")
 
     for m in pty_runs:
-        judged = not (m.every_sample or m.ablated)
+        judged = not (m.every_sample or m.ablation)
         streams = "RAW_IMU with every sample" if m.every_sample else "default streams"
         where = f"bridge, pty at {m.rate_hz:g} Hz, {streams}"
-        if m.ablated:
-            where = f"ablation: ekf updates skipped, pty at {m.rate_hz:g} Hz"
+        if m.ablation is not None:
+            where = f"ablation: {ABLATION_NAMES[m.ablation]}, pty at {m.rate_hz:g} Hz"
         cpu_ok = m.cpu_percent <= CPU_TARGET_PERCENT
         row(
             f"{where}: CPU",
@@ -385,8 +388,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--ablation",
         action="store_true",
-        help="also run the bridge with the ekf's updates skipped, at 200 Hz and 1 kHz "
-        "(bench/cpu_ablation.py): the most a faster estimator could save",
+        help="also run the bridge with the ekf's updates skipped, and with only the samples a "
+        "message goes out with processed past their time stamp, at 200 Hz and 1 kHz "
+        "(bench/cpu_ablation.py): the most a faster estimator, or a compiled path for the "
+        "samples between messages, could save",
     )
     args = parser.parse_args(argv)
     seconds = SHORT_SECONDS if args.short else args.seconds
@@ -396,7 +401,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         measure_pty(1000.0, seconds, every_sample=True),
     ]
     if args.ablation:
-        pty_runs += [measure_pty(r, seconds, ablated=True) for r in (200.0, 1000.0)]
+        pty_runs += [
+            measure_pty(r, seconds, ablation=kind)
+            for kind in ABLATION_NAMES
+            for r in (200.0, 1000.0)
+        ]
     sim = None if args.no_sim else measure_sim(200.0, seconds)
     floors = [] if args.no_floor else [measure_floor(r, seconds) for r in (200.0, 1000.0)]
     print(format_report(pty_runs, sim, floors))

@@ -1,13 +1,23 @@
-"""The bridge with the ekf's per-sample work taken out: how much CPU any faster estimator could
-save at most, compiled or not.
+"""The bridge with part of its work taken out: how much CPU a faster version of that part could
+save at most, compiled or not. These are measurements, never a way to run the bridge.
 
-``python3 bench/cpu_ablation.py run ...`` is ``imu-bridge run ...`` with one change: once the
-ekf has initialised from its first sample, ``EkfEstimator.update`` returns at once, so neither
-the prediction nor the corrections run. Everything else (decoding, time base, units,
-calibration, the pipeline's checks, the snapshot when a message is due, publishing, the loop)
-runs as it does for a user. The attitude it sends then stays at the first sample's, so this is a
-measurement, never a way to run the bridge. ``bench/cpu.py --ablation`` runs it at 200 Hz and
-1 kHz beside the real bridge and prints its CPU without a verdict.
+``python3 bench/cpu_ablation.py KIND run ...`` is ``imu-bridge run ...`` with one change:
+
+- ``ekf``: once the ekf has initialised from its first sample, ``EkfEstimator.update`` returns
+  at once, so neither the prediction nor the corrections run. Everything else (decoding, time
+  base, units, calibration, the pipeline's checks, the snapshot when a message is due,
+  publishing, the loop) runs as it does for a user. The attitude it sends stays at the first
+  sample's.
+- ``due-only``: a sample that no message goes out with (stamped before the endpoint's quiet
+  window ends) is decoded and stamped, and nothing more: no units, calibration, checks,
+  estimator update or publishing. The samples a message goes out with take the whole path, the
+  estimator stepping over the time of the skipped ones, so corrections, rounds, services and the
+  loop's waits cost what they do for a user. What is left is what a compiled path for the
+  samples between messages could not save (it would still cost its own microseconds, and the
+  decoding here stays in Python).
+
+``bench/cpu.py --ablation`` runs both at 200 Hz and 1 kHz beside the real bridge and prints their
+CPU without a verdict.
 """
 
 from __future__ import annotations
@@ -21,6 +31,10 @@ from pathlib import Path
 sys.path.insert(1, str(Path(__file__).resolve().parents[1]))
 
 from bridge.fusion.ekf import EkfEstimator
+from bridge.pipeline import Pipeline
+from bridge.records import RawSample
+
+KINDS = ("ekf", "due-only")
 
 
 def skip_ekf_updates() -> Callable[[], None]:
@@ -44,11 +58,51 @@ def skip_ekf_updates() -> Callable[[], None]:
     return restore
 
 
+def process_due_samples_only() -> Callable[[], None]:
+    """Make ``Pipeline._on_sample`` stop after the time stamp for a sample no message goes out
+    with; returns the function that puts the real one back."""
+    real = Pipeline._on_sample
+
+    def due_only(self: Pipeline, raw: RawSample) -> None:
+        timebase = self.timebase
+        if self.info is None or raw.time_us is None or self.control.calibrating:
+            real(self, raw)
+            return
+        time_s, dt_s = timebase.stamp(raw.time_us, raw.arrival_s, raw.lost_before)
+        skipped_s = getattr(self, "_ablation_skipped_s", 0.0)
+        if time_s < self.endpoint.quiet_until_s():
+            self._ablation_skipped_s = skipped_s + dt_s  # type: ignore[attr-defined]
+            self.stats.samples += 1
+            self.stats.last_sample_s = raw.arrival_s
+            return
+        self._ablation_skipped_s = 0.0  # type: ignore[attr-defined]
+        stamped = (time_s, dt_s + skipped_s)
+        # The real path stamps the sample again: it gets this stamp, with the skipped time.
+        timebase.stamp = lambda *_: stamped  # type: ignore[method-assign]
+        try:
+            real(self, raw)
+        finally:
+            del timebase.stamp
+
+    Pipeline._on_sample = due_only  # type: ignore[method-assign]
+
+    def restore() -> None:
+        Pipeline._on_sample = real  # type: ignore[method-assign]
+
+    return restore
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from bridge.cli import main as bridge_main
 
-    skip_ekf_updates()
-    return bridge_main(list(sys.argv[1:] if argv is None else argv))
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in KINDS:
+        raise SystemExit(f"usage: cpu_ablation.py {{{','.join(KINDS)}}} run ...")
+    if args[0] == "ekf":
+        skip_ekf_updates()
+    else:
+        process_due_samples_only()
+    return bridge_main(args[1:])
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from types import ModuleType
 
+import pytest
 from bench_loader import load_bench
 
 
@@ -84,13 +85,71 @@ def test_ablation_skips_the_ekf_updates_after_the_first_sample_and_can_be_undone
     assert turned > 0.4, "the real update is back: half a second at 1 rad/s turns it"
 
 
-def test_ablated_bridge_runs_on_the_pty_and_is_not_judged() -> None:
+@pytest.mark.parametrize(
+    ("kind", "name"), [("ekf", "ekf updates skipped"), ("due-only", "due samples only")]
+)
+def test_ablated_bridge_runs_on_the_pty_and_is_not_judged(kind: str, name: str) -> None:
     cpu = load_script()
-    ablated = cpu.measure_pty(200.0, 1.0, ablated=True)
+    ablated = cpu.measure_pty(200.0, 1.0, ablation=kind)
     written = round((cpu.WARMUP_S + 1.0) * 200)
     assert ablated.frames == written
     assert 0 < ablated.matched < written  # the default RAW_IMU rate carries one in four
     assert len(ablated.latencies_s) > 0
     report = cpu.format_report([ablated], None)
-    assert "ablation: ekf updates skipped, pty at 200 Hz: CPU" in report
+    assert f"ablation: {name}, pty at 200 Hz: CPU" in report
     assert not [line for line in report.splitlines() if line.rstrip().endswith(("met", "MISSED"))]
+
+
+def test_the_due_only_ablation_processes_just_the_samples_a_message_goes_out_with() -> None:
+    """On the pipeline fed from memory at 1 kHz: every sample counted and stamped, the
+    estimator updated only for the 50 Hz ones the default streams go out with (stepping over
+    the skipped time, so its corrections keep their rate), and put back afterwards."""
+    ablation = load_bench("cpu_ablation")
+    throughput = load_bench("throughput")
+    from bridge.pipeline import Pipeline
+
+    restore = ablation.process_due_samples_only()
+    try:
+        counts, frames = _run_counting_updates(throughput, samples=2000)
+    finally:
+        restore()
+    assert Pipeline._on_sample is not None
+    updates, dts, samples = counts
+    assert samples == 2000
+    assert 95 <= updates <= 105  # 2 s of the 50 Hz streams
+    assert math.isclose(sum(dts), (frames - 1) / 1000.0, rel_tol=0.02)
+    # Put back: every sample reaches the estimator again.
+    assert _run_counting_updates(throughput, samples=200)[0][0] >= 199
+
+
+def _run_counting_updates(
+    throughput: ModuleType, samples: int
+) -> tuple[tuple[int, list[float], int], int]:
+    """``samples`` frames of the simulated device at 1 kHz through a pipeline fed from memory
+    (``bench/throughput.py``'s), one frame per read: ((estimator updates, their dt, samples
+    counted), frames written)."""
+    from bridge.fusion import DEFAULT_ESTIMATOR
+    from bridge.pipeline import Pipeline
+
+    frames = throughput.loop_frames(samples)
+    clock = throughput.SampleClock()
+    source = throughput.FrameReads(frames, clock)
+    settings = throughput.pipeline_settings(DEFAULT_ESTIMATOR, throughput.free_udp_port())
+    pipeline = Pipeline(source, settings, clock=clock)
+    estimator_class = type(pipeline.estimator)  # INFO replaces the instance, at the device rate
+    dts: list[float] = []
+    real_update = estimator_class.update
+
+    def counted(self: object, gyro: object, accel: object, mag: object, dt: float) -> None:
+        dts.append(dt)
+        real_update(self, gyro, accel, mag, dt)
+
+    estimator_class.update = counted
+    pipeline.endpoint.open()
+    try:
+        while not source.finished:
+            pipeline.process(source.read(0.0), clock.now_s)
+    finally:
+        pipeline.endpoint.close()
+        estimator_class.update = real_update
+    return (len(dts), dts, pipeline.stats.samples), samples
