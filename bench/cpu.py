@@ -64,6 +64,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from cpu_ablation import KINDS as ABLATIONS
 from cpu_floor import FloorMeasurement, measure_floor
 from soak import (
     SCENARIO,
@@ -99,8 +100,6 @@ WRITE_TICK_S = 0.001
 """Frames due are written at most every millisecond, as USB full speed delivers them."""
 
 ABLATION_SCRIPT = Path(__file__).resolve().parent / "cpu_ablation.py"
-ABLATION_NAMES = {"ekf": "ekf updates skipped", "due-only": "due samples only"}
-"""The report's name for each ``bench/cpu_ablation.py`` kind."""
 
 SWITCHES = "voluntary_ctxt_switches"
 """The /proc/PID/status field counting the times the bridge slept and was woken."""
@@ -321,7 +320,7 @@ def format_report(
         streams = "RAW_IMU with every sample" if m.every_sample else "default streams"
         where = f"bridge, pty at {m.rate_hz:g} Hz, {streams}"
         if m.ablation is not None:
-            where = f"ablation: {ABLATION_NAMES[m.ablation]}, pty at {m.rate_hz:g} Hz"
+            where = f"ablation: {ABLATIONS[m.ablation]}, pty at {m.rate_hz:g} Hz"
         cpu_ok = m.cpu_percent <= CPU_TARGET_PERCENT
         row(
             f"{where}: CPU",
@@ -402,9 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     if args.ablation:
         pty_runs += [
-            measure_pty(r, seconds, ablation=kind)
-            for kind in ABLATION_NAMES
-            for r in (200.0, 1000.0)
+            measure_pty(r, seconds, ablation=kind) for kind in ABLATIONS for r in (200.0, 1000.0)
         ]
     sim = None if args.no_sim else measure_sim(200.0, seconds)
     floors = [] if args.no_floor else [measure_floor(r, seconds) for r in (200.0, 1000.0)]

@@ -34,7 +34,8 @@ from bridge.fusion.ekf import EkfEstimator
 from bridge.pipeline import Pipeline
 from bridge.records import RawSample
 
-KINDS = ("ekf", "due-only")
+KINDS = {"ekf": "ekf updates skipped", "due-only": "due samples only"}
+"""The kinds of ablation, with the name ``bench/cpu.py``'s report gives each."""
 
 
 def skip_ekf_updates() -> Callable[[], None]:

@@ -108,32 +108,29 @@ def test_the_due_only_ablation_processes_just_the_samples_a_message_goes_out_wit
     throughput = load_bench("throughput")
     from bridge.pipeline import Pipeline
 
+    real = Pipeline._on_sample
     restore = ablation.process_due_samples_only()
     try:
-        counts, frames = _run_counting_updates(throughput, samples=2000)
+        dts, samples = _run_counting_updates(throughput, samples=2000)
     finally:
         restore()
-    assert Pipeline._on_sample is not None
-    updates, dts, samples = counts
+    assert Pipeline._on_sample is real
     assert samples == 2000
-    assert 95 <= updates <= 105  # 2 s of the 50 Hz streams
-    assert math.isclose(sum(dts), (frames - 1) / 1000.0, rel_tol=0.02)
+    assert 95 <= len(dts) <= 105  # 2 s of the 50 Hz streams
+    assert math.isclose(sum(dts), 1.999, rel_tol=0.02)  # the whole run but its first sample
     # Put back: every sample reaches the estimator again.
-    assert _run_counting_updates(throughput, samples=200)[0][0] >= 199
+    assert len(_run_counting_updates(throughput, samples=200)[0]) >= 199
 
 
-def _run_counting_updates(
-    throughput: ModuleType, samples: int
-) -> tuple[tuple[int, list[float], int], int]:
+def _run_counting_updates(throughput: ModuleType, samples: int) -> tuple[list[float], int]:
     """``samples`` frames of the simulated device at 1 kHz through a pipeline fed from memory
-    (``bench/throughput.py``'s), one frame per read: ((estimator updates, their dt, samples
-    counted), frames written)."""
+    (``bench/throughput.py``'s), one frame per read: (the dt of each estimator update, the
+    samples the pipeline counted)."""
     from bridge.fusion import DEFAULT_ESTIMATOR
     from bridge.pipeline import Pipeline
 
-    frames = throughput.loop_frames(samples)
     clock = throughput.SampleClock()
-    source = throughput.FrameReads(frames, clock)
+    source = throughput.FrameReads(throughput.loop_frames(samples), clock)
     settings = throughput.pipeline_settings(DEFAULT_ESTIMATOR, throughput.free_udp_port())
     pipeline = Pipeline(source, settings, clock=clock)
     estimator_class = type(pipeline.estimator)  # INFO replaces the instance, at the device rate
@@ -152,4 +149,4 @@ def _run_counting_updates(
     finally:
         pipeline.endpoint.close()
         estimator_class.update = real_update
-    return (len(dts), dts, pipeline.stats.samples), samples
+    return dts, pipeline.stats.samples
